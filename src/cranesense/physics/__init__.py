@@ -1,0 +1,1 @@
+"""Reduced-order crane physics: wind, swing, trolley on its rails, integrators."""

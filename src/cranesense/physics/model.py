@@ -1,0 +1,215 @@
+"""The reduced-order crane model: the state, its parameters and the right-hand side.
+
+One scenario is a parameter row ``P`` (``NPARAM`` floats), an input table ``U`` sampled on a
+uniform grid (drive torques, hoist speed and its rate, gusty wind speed) and a state vector
+(``NSTATE`` floats). ``evaluate`` gives the state derivative and, on request, the output
+channels. SI units throughout: m, s, kg, N, N*m, rad.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from cranesense.physics.swing import load_velocity, rope_direction, swing_accelerations
+from cranesense.physics.trolley import contact_load, dahl_rate, flange_force
+
+# state
+X, XD, Y, YD, TH, THD, PH, PHD, L, W, WD, PITCH, PITCHD, ROLL, ROLLD, S, SD, FLAT = range(18)
+NSTATE = 18
+
+# inputs on the grid
+U_TROLLEY_TORQUE, U_GANTRY_TORQUE, U_HOIST_SPEED, U_HOIST_ACCEL, U_WIND = range(5)
+NINPUT = 5
+
+# parameters
+(M_T, M_G, M_P, GRAV, I_PITCH, I_ROLL, HC, XS_REL, YS_REL, HS_REL, HCP_REL, R_W, ADH, CRR,
+ MU_LAT, K_LAT, C_LAT, K_W, C_W, CLR, K_F, C_F, R_G, ADH_G, DRV_FRAC_G, CRR_G, HALF_RHO,
+ CA_TX, CA_TY, CA_PX, CA_PY, CA_GY, WCOS, WSIN, WFACTOR, X_FREE, Y_FREE, VARIANT, L_MIN,
+ TORQUE_ARM, N_DRIVEN, V_EPS, V_MAX, V_MAX_G) = range(44)
+WX0 = 44  # 4 wheel x offsets from the CoM
+WY0 = 48  # 4 wheel y offsets
+SETTLE0 = 52  # 4 rail settlements
+DRIVEN0 = 56  # 4 driven-wheel flags
+KINV0 = 60  # 3x3 bilateral compliance, row major
+NPARAM = 69
+
+CHANNELS: tuple[str, ...] = (
+    "time", "trolley_x", "trolley_speed", "gantry_y", "gantry_speed",
+    "theta", "phi", "theta_rate", "phi_rate", "rope_length", "rope_tension",
+    "wheel_load_FL", "wheel_load_FR", "wheel_load_RL", "wheel_load_RR",
+    "lateral_offset", "vertical_lift", "wind_speed",
+    "trolley_torque", "gantry_torque", "hoist_speed", "hoist_torque",
+    "rail_gap_FL", "rail_gap_FR", "rail_gap_RL", "rail_gap_RR",
+    "pitch", "roll", "trolley_accel",
+)
+"""Output channels, in the order ``evaluate`` writes them."""
+NCHANNEL = len(CHANNELS)
+_CH_LOAD = CHANNELS.index("wheel_load_FL")
+_CH_GAP = CHANNELS.index("rail_gap_FL")
+
+
+@njit(cache=True, inline="always")
+def _interp(u: np.ndarray, row: int, t: float, dt_in: float) -> float:
+    pos = t / dt_in
+    last = u.shape[1] - 1
+    if pos <= 0.0:
+        return u[row, 0]
+    k = int(pos)
+    if k >= last:
+        return u[row, last]
+    frac = pos - k
+    return u[row, k] * (1.0 - frac) + u[row, k + 1] * frac
+
+
+@njit(cache=True, inline="always")
+def _drag(half_rho_ca: float, relative_speed: float) -> float:
+    return half_rho_ca * relative_speed * abs(relative_speed)
+
+
+@njit(cache=True, inline="always")
+def drive_torque(command: float, speed: float, max_speed: float) -> float:
+    """Torque a travel drive delivers: the command up to the rated speed, then a speed hold.
+
+    Beyond ``max_speed`` the inverter takes torque back (full command at 2% overspeed) and
+    brakes if the wind pushes harder, never exceeding the commanded magnitude.
+    """
+    over = speed - min(max(speed, -max_speed), max_speed)
+    size = abs(command)
+    return min(max(command - size * over / (0.02 * max_speed), -size), size)
+
+
+@njit(cache=True)
+def evaluate(
+    t: float, s: np.ndarray, p: np.ndarray, u: np.ndarray, dt_in: float,
+    ds: np.ndarray, ch: np.ndarray, with_channels: bool,
+) -> None:
+    """State derivative ``ds`` at time ``t``; output channels into ``ch`` if asked."""
+    g = p[GRAV]
+    m_t = p[M_T]
+    m_p = p[M_P]
+    variant = int(p[VARIANT])
+
+    torque = drive_torque(_interp(u, U_TROLLEY_TORQUE, t, dt_in), s[XD], p[V_MAX])
+    gantry_torque = drive_torque(_interp(u, U_GANTRY_TORQUE, t, dt_in), s[YD], p[V_MAX_G])
+    l = s[L]
+    l_d = _interp(u, U_HOIST_SPEED, t, dt_in)
+    l_dd = _interp(u, U_HOIST_ACCEL, t, dt_in)
+    if l <= p[L_MIN] and l_d < 0.0:
+        # the load is at the sheave: the hoist stops
+        l_d = 0.0
+        l_dd = 0.0
+    wind = _interp(u, U_WIND, t, dt_in) * p[WFACTOR]
+    wx = wind * p[WCOS]
+    wy = wind * p[WSIN]
+
+    # wheel-rail contacts
+    loads = np.empty(4)
+    sum_n = 0.0
+    traction = 0.0
+    per_wheel_drive = torque / (p[N_DRIVEN] * p[R_W]) if p[N_DRIVEN] > 0 else 0.0
+    for i in range(4):
+        zi = s[W] + p[WX0 + i] * s[PITCH] + p[WY0 + i] * s[ROLL]
+        zi_d = s[WD] + p[WX0 + i] * s[PITCHD] + p[WY0 + i] * s[ROLLD]
+        n = contact_load(-zi - p[SETTLE0 + i], -zi_d, p[K_W], p[C_W])
+        loads[i] = n
+        sum_n += n
+        if p[DRIVEN0 + i] > 0.0:
+            limit = p[ADH] * n
+            traction += min(max(per_wheel_drive, -limit), limit)
+        if with_channels:
+            ch[_CH_GAP + i] = zi + p[SETTLE0 + i]
+    rolling = -p[CRR] * sum_n * math.tanh(s[XD] / p[V_EPS])
+
+    # wind on trolley, load and gantry, relative to each body
+    f_tx = _drag(p[HALF_RHO] * p[CA_TX], wx - s[XD])
+    f_ty = _drag(p[HALF_RHO] * p[CA_TY], wy - s[YD])
+    vpx, vpy, _ = load_velocity(s[XD], s[YD], s[TH], s[THD], s[PH], s[PHD], l, l_d)
+    f_px = _drag(p[HALF_RHO] * p[CA_PX], wx - vpx)
+    f_py = _drag(p[HALF_RHO] * p[CA_PY], wy - vpy)
+    f_gy = _drag(p[HALF_RHO] * p[CA_GY], wy - s[YD])
+
+    weight = (m_t + m_p + p[M_G]) * g
+    g_limit = p[ADH_G] * p[DRV_FRAC_G] * weight
+    g_traction = min(max(gantry_torque / p[R_G], -g_limit), g_limit)
+    g_rolling = -p[CRR_G] * weight * math.tanh(s[YD] / p[V_EPS])
+
+    x_free = p[X_FREE] > 0.0
+    y_free = p[Y_FREE] > 0.0
+    x_dd, y_dd, th_dd, ph_dd, tension = swing_accelerations(
+        s[TH], s[THD], s[PH], s[PHD], l, l_d, l_dd, m_p, g,
+        f_px, f_py, 0.0,
+        m_t, m_t + p[M_G],
+        traction + rolling + f_tx, g_traction + g_rolling + f_gy + f_ty,
+        x_free, y_free, variant,
+    )
+    ex, ey, ez = rope_direction(s[TH], s[PH], variant)
+
+    # rail forces on the trolley body: longitudinal from its Newton law (drive or brake),
+    # lateral from friction (Dahl), damping and the flanges
+    f_rx = m_t * x_dd - f_tx - tension * ex
+    slip_limit = p[MU_LAT] * sum_n
+    friction = min(max(s[FLAT], -slip_limit), slip_limit)
+    f_ry = -friction - p[C_LAT] * s[SD] + flange_force(s[S], s[SD], p[CLR], p[K_F], p[C_F])
+
+    q_p = p[HC] * f_rx + p[XS_REL] * tension * ez - p[HS_REL] * tension * ex - p[HCP_REL] * f_tx
+    q_r = p[HC] * f_ry + p[YS_REL] * tension * ez - p[HS_REL] * tension * ey - p[HCP_REL] * f_ty
+    for i in range(4):
+        q_p += p[WX0 + i] * loads[i]
+        q_r += p[WY0 + i] * loads[i]
+    f_z = sum_n - m_t * g + tension * ez
+
+    ds[X] = s[XD]
+    ds[XD] = x_dd
+    ds[Y] = s[YD]
+    ds[YD] = y_dd
+    ds[TH] = s[THD]
+    ds[THD] = th_dd
+    ds[PH] = s[PHD]
+    ds[PHD] = ph_dd
+    ds[L] = l_d
+    ds[W] = s[WD]
+    ds[WD] = f_z / m_t
+    ds[PITCH] = s[PITCHD]
+    ds[PITCHD] = q_p / p[I_PITCH]
+    ds[ROLL] = s[ROLLD]
+    ds[ROLLD] = q_r / p[I_ROLL]
+    ds[S] = s[SD]
+    ds[SD] = (f_ry + f_ty + tension * ey) / m_t - y_dd
+    ds[FLAT] = dahl_rate(s[FLAT], s[SD], p[K_LAT], slip_limit)
+
+    if with_channels:
+        # seated reference: the body on all four wheels under the current vertical loads
+        q0 = -m_t * g + tension * ez
+        q1 = p[XS_REL] * tension * ez
+        q2 = p[YS_REL] * tension * ez
+        for i in range(4):
+            q0 -= p[K_W] * p[SETTLE0 + i]
+            q1 -= p[K_W] * p[WX0 + i] * p[SETTLE0 + i]
+            q2 -= p[K_W] * p[WY0 + i] * p[SETTLE0 + i]
+        w_seat = p[KINV0] * q0 + p[KINV0 + 1] * q1 + p[KINV0 + 2] * q2
+        ch[0] = t
+        ch[1] = s[X]
+        ch[2] = s[XD]
+        ch[3] = s[Y]
+        ch[4] = s[YD]
+        ch[5] = s[TH]
+        ch[6] = s[PH]
+        ch[7] = s[THD]
+        ch[8] = s[PHD]
+        ch[9] = l
+        ch[10] = tension
+        for i in range(4):
+            ch[_CH_LOAD + i] = loads[i]
+        ch[15] = s[S] - p[HC] * s[ROLL]
+        ch[16] = s[W] - w_seat
+        ch[17] = wind
+        ch[18] = torque
+        ch[19] = gantry_torque
+        ch[20] = l_d
+        ch[21] = tension * p[TORQUE_ARM]
+        ch[26] = s[PITCH]
+        ch[27] = s[ROLL]
+        ch[28] = x_dd

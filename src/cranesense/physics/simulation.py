@@ -1,0 +1,260 @@
+"""Running the reduced-order model: a scenario on a crane with a solver.
+
+``Simulation(scenario, crane=None, solver=None)`` fills what is missing from defaults (the
+``hydropower-150t`` preset, :class:`~cranesense.physics.integrators.RK4`) and never changes what
+it was given. ``simulate_batch`` runs many scenarios in one compiled loop. SI units.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cranesense.physics import model as m
+from cranesense.physics.integrators import RK4, ScipyReference
+from cranesense.physics.swing import SWING_VARIANTS
+from cranesense.physics.trolley import bilateral_compliance, static_wheel_loads, wheel_offsets
+from cranesense.physics.wind import gust_series, height_factor
+from cranesense.scenario import Scenario
+from cranesense.spec import WHEELS, CraneSpec, load_crane
+
+INPUT_STEP = 0.01
+"""Sampling step of the input profiles and the gusty wind [s]; linear in between."""
+
+Solver = RK4 | ScipyReference
+
+
+class SimulationError(RuntimeError):
+    """The integration diverged (non-finite state)."""
+
+
+@dataclass(frozen=True)
+class Setup:
+    """The numeric form of one (crane, scenario) pair: parameters, inputs, initial state."""
+
+    params: np.ndarray
+    inputs: np.ndarray
+    state0: np.ndarray
+    nominal_wheel_load: dict[str, float]
+
+
+def payload_mass(crane: CraneSpec, scenario: Scenario) -> float:
+    """Everything on the rope: the gate and the lifting beam [kg]."""
+    return scenario.payload.mass + crane.hoist.lifting_beam_mass
+
+
+def nominal_wheel_loads(crane: CraneSpec, scenario: Scenario) -> dict[str, float]:
+    """Static wheel loads at rest on level rails, no wind, the scenario's load hanging [N]."""
+    tr = crane.trolley
+    x, y = wheel_offsets(tr.wheelbase, tr.rail_gauge, tr.cm_offset_x, tr.cm_offset_y)
+    g = crane.environment.gravity
+    hung = payload_mass(crane, scenario) * g
+    loads, _ = static_wheel_loads(
+        crane.wheels.stiffness,
+        x,
+        y,
+        vertical_force=tr.mass * g + hung,
+        pitch_moment=-(tr.sheave_offset_x - tr.cm_offset_x) * hung,
+        roll_moment=-(tr.sheave_offset_y - tr.cm_offset_y) * hung,
+    )
+    return dict(zip(WHEELS, loads.tolist(), strict=True))
+
+
+def build(crane: CraneSpec, scenario: Scenario) -> Setup:
+    """Parameters, input table and initial state of one run."""
+    tr, wh, ga, ho, ae = crane.trolley, crane.wheels, crane.gantry, crane.hoist, crane.aerodynamics
+    g = crane.environment.gravity
+    mp = payload_mass(crane, scenario)
+    x, y = wheel_offsets(tr.wheelbase, tr.rail_gauge, tr.cm_offset_x, tr.cm_offset_y)
+    k = wh.stiffness
+    p = np.zeros(m.NPARAM)
+    p[m.M_T], p[m.M_G], p[m.M_P], p[m.GRAV] = tr.mass, ga.mass, mp, g
+    p[m.I_PITCH], p[m.I_ROLL], p[m.HC] = tr.inertia_pitch, tr.inertia_roll, tr.cm_height
+    p[m.XS_REL] = tr.sheave_offset_x - tr.cm_offset_x
+    p[m.YS_REL] = tr.sheave_offset_y - tr.cm_offset_y
+    p[m.HS_REL] = tr.sheave_height - tr.cm_height
+    p[m.HCP_REL] = tr.cp_height - tr.cm_height
+    p[m.R_W], p[m.ADH], p[m.CRR] = tr.wheel_radius, tr.adhesion, tr.rolling_resistance
+    p[m.MU_LAT], p[m.K_LAT] = tr.lateral_friction, wh.lateral_stiffness
+    p[m.C_LAT] = 2.0 * wh.damping_ratio * np.sqrt(wh.lateral_stiffness * tr.mass)
+    p[m.K_W] = k
+    p[m.C_W] = 2.0 * wh.damping_ratio * np.sqrt(k * tr.mass / 4.0)
+    p[m.CLR], p[m.K_F] = wh.flange_clearance, wh.flange_stiffness
+    p[m.C_F] = 2.0 * wh.damping_ratio * np.sqrt(wh.flange_stiffness * tr.mass)
+    p[m.R_G], p[m.ADH_G], p[m.DRV_FRAC_G] = ga.wheel_radius, ga.adhesion, ga.driven_fraction
+    p[m.CRR_G] = ga.rolling_resistance
+    p[m.HALF_RHO] = 0.5 * ae.air_density
+    area_x = crane.gate.area_x if scenario.payload.area_x is None else scenario.payload.area_x
+    area_y = crane.gate.area_y if scenario.payload.area_y is None else scenario.payload.area_y
+    if scenario.payload.mass <= 0.0:
+        area_x = area_y = 0.0  # no gate on the beam
+    p[m.CA_TX] = ae.drag_coefficient_trolley * tr.windward_area_x
+    p[m.CA_TY] = ae.drag_coefficient_trolley * tr.windward_area_y
+    p[m.CA_PX] = ae.drag_coefficient_gate * (area_x + ho.lifting_beam_area_x)
+    p[m.CA_PY] = ae.drag_coefficient_gate * (area_y + ho.lifting_beam_area_y)
+    p[m.CA_GY] = ae.drag_coefficient_gantry * ga.windward_area_y
+    p[m.WCOS], p[m.WSIN] = np.cos(scenario.wind.direction), np.sin(scenario.wind.direction)
+    p[m.WFACTOR] = (
+        np.sqrt(height_factor(ae.trolley_elevation, ae.reference_height))
+        if ae.height_factor
+        else 1.0
+    )
+    p[m.X_FREE] = 0.0 if scenario.trolley.brake else 1.0
+    p[m.Y_FREE] = 0.0 if scenario.gantry.brake else 1.0
+    p[m.VARIANT] = SWING_VARIANTS[scenario.model.swing]
+    p[m.L_MIN] = 0.5
+    p[m.TORQUE_ARM] = ho.drum_radius / ho.reeving
+    p[m.N_DRIVEN] = len(tr.driven_wheels)
+    p[m.V_EPS] = 0.01
+    p[m.V_MAX], p[m.V_MAX_G] = tr.max_speed, ga.max_speed
+    settlement = np.array([scenario.track.of(w) for w in WHEELS])
+    p[m.WX0 : m.WX0 + 4] = x
+    p[m.WY0 : m.WY0 + 4] = y
+    p[m.SETTLE0 : m.SETTLE0 + 4] = settlement
+    p[m.DRIVEN0 : m.DRIVEN0 + 4] = [1.0 if w in tr.driven_wheels else 0.0 for w in WHEELS]
+    p[m.KINV0 : m.KINV0 + 9] = bilateral_compliance(k, x, y).ravel()
+
+    n_in = int(np.ceil(scenario.duration / INPUT_STEP)) + 2
+    t_in = np.arange(n_in) * INPUT_STEP
+    u = np.empty((m.NINPUT, n_in))
+    u[m.U_TROLLEY_TORQUE] = scenario.trolley.torque(t_in)
+    u[m.U_GANTRY_TORQUE] = scenario.gantry.torque(t_in)
+    u[m.U_HOIST_SPEED] = scenario.hoist.speed(t_in)
+    u[m.U_HOIST_ACCEL] = np.gradient(u[m.U_HOIST_SPEED], INPUT_STEP)
+    wind = scenario.wind
+    u[m.U_WIND] = gust_series(
+        wind.turbulence,
+        t_in,
+        wind.mean_speed(t_in),
+        wind.intensity,
+        scenario.seed,
+        height=ae.trolley_elevation,
+        paper_bandwidth=wind.paper_bandwidth,
+    )
+
+    pl = scenario.payload
+    s0 = np.zeros(m.NSTATE)
+    s0[m.X], s0[m.XD] = scenario.trolley.position0, scenario.trolley.speed0
+    s0[m.Y], s0[m.YD] = scenario.gantry.position0, scenario.gantry.speed0
+    s0[m.TH], s0[m.THD], s0[m.PH], s0[m.PHD] = pl.theta0, pl.theta_rate0, pl.phi0, pl.phi_rate0
+    s0[m.L] = pl.rope_length
+    # start seated: static equilibrium under the weight and the hanging load
+    hung = mp * g * np.cos(pl.theta0) * np.cos(pl.phi0)
+    _, body = static_wheel_loads(
+        k,
+        x,
+        y,
+        vertical_force=tr.mass * g + hung,
+        pitch_moment=-p[m.XS_REL] * hung,
+        roll_moment=-p[m.YS_REL] * hung,
+        settlement=settlement,
+    )
+    s0[m.W], s0[m.PITCH], s0[m.ROLL] = body
+    return Setup(p, u, s0, nominal_wheel_loads(crane, scenario))
+
+
+@dataclass
+class RunResult:
+    """The output channels of one run and what produced them."""
+
+    channels: dict[str, np.ndarray]
+    crane: CraneSpec
+    scenario: Scenario
+    nominal_wheel_load: dict[str, float]
+    solver: str
+    model: str = "reduced"
+    extra: dict[str, str] = field(default_factory=dict)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.channels[name]
+
+    @property
+    def time(self) -> np.ndarray:
+        return self.channels["time"]
+
+    def wheel_loads(self) -> np.ndarray:
+        """Wheel loads, shape ``(n, 4)`` in FL, FR, RL, RR order [N]."""
+        return np.column_stack([self.channels[f"wheel_load_{w}"] for w in WHEELS])
+
+
+class Simulation:
+    """One scenario on one crane.
+
+    Parameters
+    ----------
+    scenario
+        What to run.
+    crane
+        The crane; default the scenario's ``crane`` preset or ``hydropower-150t``.
+    solver
+        :class:`RK4` (default) or :class:`ScipyReference`.
+    """
+
+    def __init__(
+        self, scenario: Scenario, crane: CraneSpec | None = None, solver: Solver | None = None
+    ) -> None:
+        self.scenario = scenario
+        self.crane = crane if crane is not None else load_crane(scenario.crane)
+        self.solver = solver if solver is not None else RK4()
+
+    def solve(self) -> RunResult:
+        return simulate_batch([self.scenario], self.crane, self.solver)[0]
+
+
+def simulate(
+    scenario: Scenario, crane: CraneSpec | None = None, solver: Solver | None = None
+) -> RunResult:
+    """Run one scenario (see :class:`Simulation`)."""
+    return Simulation(scenario, crane, solver).solve()
+
+
+def simulate_batch(
+    scenarios: list[Scenario],
+    crane: CraneSpec | None = None,
+    solver: Solver | None = None,
+    raise_on_failure: bool = True,
+) -> list[RunResult]:
+    """Run many scenarios on one crane in one compiled loop.
+
+    Scenarios of different output rates run in separate groups; shorter ones are cut from
+    the longest. A diverged run raises :class:`SimulationError` unless ``raise_on_failure``
+    is false, in which case its channels hold NaN from the failure on.
+    """
+    crane = crane if crane is not None else load_crane()
+    solver = solver if solver is not None else RK4()
+    results: list[RunResult | None] = [None] * len(scenarios)
+    by_rate: dict[float, list[int]] = {}
+    for i, sc in enumerate(scenarios):
+        by_rate.setdefault(sc.output_rate, []).append(i)
+    for rate, idx in by_rate.items():
+        setups = [build(crane, scenarios[i]) for i in idx]
+        duration = max(scenarios[i].duration for i in idx)
+        n_in = max(s.inputs.shape[1] for s in setups)
+        inputs = np.stack([_pad(s.inputs, n_in) for s in setups])
+        params = np.stack([s.params for s in setups])
+        y0 = np.stack([s.state0 for s in setups])
+        out, failed = solver.integrate(y0, params, inputs, INPUT_STEP, duration, rate)
+        for j, i in enumerate(idx):
+            sc = scenarios[i]
+            n = int(np.floor(sc.duration * rate + 1e-9)) + 1
+            if failed[j] >= 0 and raise_on_failure:
+                t_fail = failed[j] / max(1, out.shape[1] - 1) * duration
+                raise SimulationError(
+                    f"scenario {sc.name!r} diverged near t = {t_fail:.3f} s (non-finite state)"
+                )
+            channels = {name: out[j, :n, c].copy() for c, name in enumerate(m.CHANNELS)}
+            results[i] = RunResult(
+                channels=channels,
+                crane=crane,
+                scenario=sc,
+                nominal_wheel_load=setups[j].nominal_wheel_load,
+                solver=type(solver).__name__,
+            )
+    return [r for r in results if r is not None]
+
+
+def _pad(u: np.ndarray, n: int) -> np.ndarray:
+    if u.shape[1] == n:
+        return u
+    return np.concatenate([u, np.repeat(u[:, -1:], n - u.shape[1], axis=1)], axis=1)

@@ -1,0 +1,120 @@
+"""The trolley on the girder rails: a rigid body on four unilateral wheel-rail contacts.
+
+Coordinates (small motions about the seated position, SI units m, rad, N, N*m):
+``w`` heave of the centre of mass, ``p`` pitch (front up positive), ``r`` roll (left up positive),
+``s`` lateral slide along ``y`` relative to the girder rails. Wheel ``i`` sits at
+``(X_i, Y_i)`` relative to the centre of mass, at rail-top level; its vertical displacement is
+``z_i = w + X_i p + Y_i r``. With a rail lowered by ``settlement_i`` the contact compression is
+``delta_i = -z_i - settlement_i`` and the wheel load ``N_i = max(0, k delta_i + c delta_i')``,
+exactly zero once the wheel has left the rail. ``w = 0`` is the centre of mass of the trolley
+standing on level rails with just-touching, unloaded contacts.
+
+Wheels are ordered ``FL, FR, RL, RR``: front is +x, left is +y.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+WHEEL_SIGNS = np.array([[1.0, 1.0], [1.0, -1.0], [-1.0, 1.0], [-1.0, -1.0]])
+"""Signs of the wheel positions (x, y) about the wheel-rectangle centre, in FL, FR, RL, RR order."""
+
+
+def wheel_offsets(
+    wheelbase: float, rail_gauge: float, cm_x: float, cm_y: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Wheel positions ``X_i, Y_i`` relative to the centre of mass [m]."""
+    x = WHEEL_SIGNS[:, 0] * wheelbase / 2.0 - cm_x
+    y = WHEEL_SIGNS[:, 1] * rail_gauge / 2.0 - cm_y
+    return x, y
+
+
+@njit(cache=True)
+def contact_load(compression: float, compression_rate: float, k: float, c: float) -> float:
+    """Unilateral wheel-rail contact force [N]: zero when separated, never pulling."""
+    if compression <= 0.0:
+        return 0.0
+    n = k * compression + c * compression_rate
+    return n if n > 0.0 else 0.0
+
+
+@njit(cache=True)
+def dahl_rate(force: float, slide_rate: float, stiffness: float, limit: float) -> float:
+    """Rate of the lateral wheel-rail friction force (Dahl model).
+
+    Elastic with ``stiffness`` at small slides, saturating at ``limit`` (= mu * sum N) in
+    sustained sliding; the trolley thus keeps a lateral offset after a slip. ``limit`` is
+    floored at 1 kN so the model stays non-stiff while the trolley is nearly airborne.
+    """
+    limit = max(limit, 1.0e3)
+    return stiffness * (slide_rate - abs(slide_rate) * force / limit)
+
+
+@njit(cache=True)
+def flange_force(s: float, s_d: float, clearance: float, k: float, c: float) -> float:
+    """Lateral flange contact force on the trolley [N] beyond the free play."""
+    if s > clearance:
+        f = -k * (s - clearance) - c * s_d
+        return f if f < 0.0 else 0.0
+    if s < -clearance:
+        f = -k * (s + clearance) - c * s_d
+        return f if f > 0.0 else 0.0
+    return 0.0
+
+
+def bilateral_compliance(k: float, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Inverse of the 3x3 stiffness of the body on four bilateral springs, in ``(w, p, r)``."""
+    jac = np.column_stack([np.ones(4), x, y])
+    return np.linalg.inv(k * jac.T @ jac)
+
+
+def static_wheel_loads(
+    k: float,
+    x: np.ndarray,
+    y: np.ndarray,
+    vertical_force: float,
+    pitch_moment: float = 0.0,
+    roll_moment: float = 0.0,
+    settlement: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Static equilibrium on four unilateral springs.
+
+    Parameters
+    ----------
+    k
+        Stiffness per wheel [N/m].
+    x, y
+        Wheel positions relative to the centre of mass [m].
+    vertical_force
+        Downward load on the body [N] (weight plus the rope's vertical pull).
+    pitch_moment, roll_moment
+        Generalised moments about the centre of mass, front-up and left-up positive [N*m].
+    settlement
+        Per-wheel rail lowering [m].
+
+    Returns
+    -------
+    loads, u
+        The wheel loads [N] and the body position ``(w, p, r)``. Wheels that would pull are
+        released one at a time (an active-set solve), so a trolley can stand on three wheels.
+    """
+    s = np.zeros(4) if settlement is None else np.asarray(settlement, dtype=float)
+    q_ext = np.array([-vertical_force, pitch_moment, roll_moment])
+    jac = np.column_stack([np.ones(4), x, y])
+    active = np.ones(4, dtype=bool)
+    for _ in range(4):
+        j = jac[active]
+        stiff = k * j.T @ j
+        u, *_ = np.linalg.lstsq(stiff, q_ext - k * j.T @ s[active], rcond=None)
+        compression = -(jac @ u) - s
+        loads = np.where(active, k * compression, 0.0)
+        pulling = active & (loads < 0)
+        lifting_on = ~active & (compression > 0)
+        if not pulling.any() and not lifting_on.any():
+            return np.maximum(loads, 0.0), u
+        if pulling.any():
+            active[np.argmin(np.where(active, loads, np.inf))] = False
+        else:
+            active[np.argmax(np.where(~active, compression, -np.inf))] = True
+    raise RuntimeError("no static equilibrium on the wheels: the trolley overturns")

@@ -1,0 +1,193 @@
+"""The crane parameter set.
+
+All values are SI: m, kg, N, N/m, N*s/m, kg*m^2, Pa, m^2, rad. Each field declares its unit in
+``json_schema_extra["unit"]``; a crane file that states a unit must state exactly that one.
+Positions on the trolley are measured from the centre of the wheel rectangle at rail-top level:
+``x`` forward (front = +x), ``y`` to the left (the ``L`` wheels), ``z`` up.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+WHEELS: tuple[str, ...] = ("FL", "FR", "RL", "RR")
+"""Trolley wheel names: front (+x) / rear, left (+y) / right."""
+
+
+def _q(unit: str, description: str, **bounds: float) -> Any:
+    return Field(description=description, json_schema_extra={"unit": unit}, **bounds)
+
+
+class _Group(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Trolley(_Group):
+    mass: Annotated[float, _q("kg", "trolley mass without the hoisted load", gt=0)]
+    rail_gauge: Annotated[float, _q("m", "distance between the two girder rails (along y)", gt=0)]
+    wheelbase: Annotated[float, _q("m", "distance between front and rear axles (along x)", gt=0)]
+    wheel_radius: Annotated[float, _q("m", "running wheel radius", gt=0)]
+    cm_height: Annotated[float, _q("m", "centre of mass above rail top", ge=0)]
+    cm_offset_x: Annotated[float, _q("m", "centre of mass ahead of the wheel-rectangle centre")] = (
+        0.0
+    )
+    cm_offset_y: Annotated[float, _q("m", "centre of mass left of the wheel-rectangle centre")] = (
+        0.0
+    )
+    inertia_pitch: Annotated[float, _q("kg*m^2", "moment of inertia about y through the CoM", gt=0)]
+    inertia_roll: Annotated[float, _q("kg*m^2", "moment of inertia about x through the CoM", gt=0)]
+    windward_area_x: Annotated[float, _q("m^2", "area facing a wind along x", ge=0)]
+    windward_area_y: Annotated[float, _q("m^2", "area facing a wind along y", ge=0)]
+    cp_height: Annotated[float, _q("m", "wind centre of pressure above rail top", ge=0)]
+    sheave_height: Annotated[float, _q("m", "height above rail top where the rope acts", ge=0)]
+    sheave_offset_x: Annotated[float, _q("m", "rope suspension point ahead of the centre")] = 0.0
+    sheave_offset_y: Annotated[float, _q("m", "rope suspension point left of the centre")] = 0.0
+    driven_wheels: tuple[Literal["FL", "FR", "RL", "RR"], ...] = ("RL", "RR")
+    max_speed: Annotated[float, _q("m/s", "rated travel speed the drive holds", gt=0)]
+    adhesion: Annotated[float, _q("1", "wheel-rail adhesion coefficient (traction limit)", ge=0)]
+    rolling_resistance: Annotated[float, _q("1", "rolling resistance coefficient", ge=0)]
+    lateral_friction: Annotated[float, _q("1", "lateral wheel-rail friction coefficient", ge=0)]
+    lateral_creep_speed: Annotated[
+        float, _q("m/s", "slip speed at which lateral friction saturates", gt=0)
+    ] = 1.0e-3
+
+    @model_validator(mode="after")
+    def _check(self) -> Trolley:
+        if len(set(self.driven_wheels)) != len(self.driven_wheels):
+            raise ValueError(f"driven_wheels repeats a wheel: {list(self.driven_wheels)}")
+        return self
+
+
+class WheelRail(_Group):
+    hertz_stiffness: Annotated[
+        float, _q("N/m", "tangent stiffness of one wheel-rail contact", gt=0)
+    ]
+    frame_stiffness: Annotated[
+        float, _q("N/m", "local vertical stiffness of the trolley frame at one wheel", gt=0)
+    ]
+    damping_ratio: Annotated[float, _q("1", "contact damping, fraction of critical", ge=0)]
+    flange_clearance: Annotated[
+        float, _q("m", "lateral free play per side before flange contact", ge=0)
+    ]
+    flange_stiffness: Annotated[float, _q("N/m", "lateral stiffness of flange contact", gt=0)]
+    lateral_stiffness: Annotated[
+        float, _q("N/m", "lateral stiffness of the whole trolley on its rails before slip", gt=0)
+    ]
+
+    @property
+    def stiffness(self) -> float:
+        """Vertical stiffness per wheel: Hertz contact in series with the frame [N/m]."""
+        return 1.0 / (1.0 / self.hertz_stiffness + 1.0 / self.frame_stiffness)
+
+
+class Gantry(_Group):
+    mass: Annotated[float, _q("kg", "girder, legs and travel machinery (moves along y)", gt=0)]
+    wheel_radius: Annotated[float, _q("m", "gantry travel wheel radius", gt=0)]
+    adhesion: Annotated[float, _q("1", "wheel-rail adhesion coefficient", ge=0)]
+    driven_fraction: Annotated[float, _q("1", "share of the weight on driven wheels", gt=0, le=1)]
+    max_speed: Annotated[float, _q("m/s", "rated travel speed the drive holds", gt=0)]
+    rolling_resistance: Annotated[float, _q("1", "rolling resistance coefficient", ge=0)]
+    windward_area_y: Annotated[float, _q("m^2", "structure area facing a wind along y", ge=0)]
+
+
+class Hoist(_Group):
+    lifting_beam_mass: Annotated[float, _q("kg", "lifting beam and hook, always hoisted", ge=0)]
+    lifting_beam_area_x: Annotated[
+        float, _q("m^2", "lifting beam area facing a wind along x", ge=0)
+    ]
+    lifting_beam_area_y: Annotated[
+        float, _q("m^2", "lifting beam area facing a wind along y", ge=0)
+    ]
+    drum_radius: Annotated[float, _q("m", "hoist drum radius", gt=0)]
+    reeving: Annotated[int, _q("1", "rope falls carrying the load", ge=1)]
+
+
+class Gate(_Group):
+    rated_mass: Annotated[float, _q("kg", "mass of the gate the crane handles", gt=0)]
+    area_x: Annotated[float, _q("m^2", "gate area facing a wind along x", ge=0)]
+    area_y: Annotated[float, _q("m^2", "gate area facing a wind along y", ge=0)]
+
+
+class Aerodynamics(_Group):
+    air_density: Annotated[float, _q("kg/m^3", "air density", gt=0)]
+    drag_coefficient_gate: Annotated[float, _q("1", "wind force coefficient of the gate", ge=0)]
+    drag_coefficient_trolley: Annotated[
+        float, _q("1", "wind force coefficient of the trolley", ge=0)
+    ]
+    drag_coefficient_gantry: Annotated[float, _q("1", "wind force coefficient of the gantry", ge=0)]
+    reference_height: Annotated[float, _q("m", "height at which the scenario wind is given", gt=0)]
+    trolley_elevation: Annotated[
+        float, _q("m", "rail-top height of the trolley above ground", gt=0)
+    ]
+    height_factor: bool = False
+
+
+class SafetyLimits(_Group):
+    wheel_load_warning: Annotated[float, _q("1", "wheel-load change that warns", gt=0, lt=1)]
+    wheel_load_alarm: Annotated[float, _q("1", "wheel-load change that alarms", gt=0, le=1)]
+    lateral_offset_limit: Annotated[float, _q("m", "largest lateral trolley offset", gt=0)]
+    vertical_lift_tolerance: Annotated[float, _q("m", "largest vertical lift of the CoM", ge=0)]
+
+    @model_validator(mode="after")
+    def _check(self) -> SafetyLimits:
+        if self.wheel_load_alarm <= self.wheel_load_warning:
+            raise ValueError(
+                f"wheel_load_alarm ({self.wheel_load_alarm}) must exceed "
+                f"wheel_load_warning ({self.wheel_load_warning})"
+            )
+        return self
+
+
+class Environment(_Group):
+    gravity: Annotated[float, _q("m/s^2", "gravitational acceleration", gt=0)] = 9.80665
+
+
+class CraneSpec(_Group):
+    """A gantry crane's parameter set.
+
+    ``provenance`` maps each dotted key (``"trolley.mass"``) to where its value comes from:
+    ``"paper"``, ``"GB/T 3811"``, ``"assumed: ..."`` or ``"user file"``.
+    """
+
+    name: str
+    description: str = ""
+    trolley: Trolley
+    wheels: WheelRail
+    gantry: Gantry
+    hoist: Hoist
+    gate: Gate
+    aerodynamics: Aerodynamics
+    safety: SafetyLimits
+    environment: Environment = Environment()
+    provenance: dict[str, str] = Field(default_factory=dict)
+
+    def values(self) -> dict[str, Any]:
+        """Every value, keyed as in a crane file, without provenance."""
+        return self.model_dump(mode="json", exclude={"provenance"})
+
+    def spec_hash(self) -> str:
+        """SHA-256 of the values (not the provenance): identifies the physics a run used."""
+        text = json.dumps(self.values(), sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()
+
+    def with_values(self, **groups: dict[str, Any]) -> CraneSpec:
+        """A copy with some values replaced, e.g. ``with_values(trolley={"mass": 9e3})``.
+
+        Replaced values get the provenance ``"override"``; the original is not changed.
+        """
+        data = self.model_dump()
+        provenance = dict(self.provenance)
+        for group, changes in groups.items():
+            if group not in data or not isinstance(data[group], dict):
+                raise KeyError(f"no parameter group {group!r}")
+            for key, value in changes.items():
+                if key not in data[group]:
+                    raise KeyError(f"no parameter {group}.{key}")
+                data[group][key] = value
+                provenance[f"{group}.{key}"] = "override"
+        data["provenance"] = provenance
+        return CraneSpec.model_validate(data)
