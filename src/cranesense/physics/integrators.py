@@ -1,13 +1,14 @@
 """Time integration of the reduced-order model.
 
 :class:`RK4` is the production path: fixed-step fourth-order Runge-Kutta compiled with numba,
-looping over a batch of scenarios. :class:`ScipyReference` integrates one scenario with an
-adaptive high-order method (``scipy.integrate.solve_ivp``) as the accuracy reference.
+looping over a batch of scenarios. :class:`ScipyReference` integrates one scenario at a time
+with an adaptive high-order method (``scipy.integrate.solve_ivp``) as the accuracy reference.
 Times in s.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,63 +17,65 @@ from scipy.integrate import solve_ivp
 
 from cranesense.physics.model import NCHANNEL, NSTATE, evaluate
 
+Progress = Callable[[float], None]
+
 
 @njit(cache=True)
 def rk4_batch(
-    y0: np.ndarray,
+    y: np.ndarray,
     params: np.ndarray,
     inputs: np.ndarray,
     dt_in: float,
+    t0: float,
     dt: float,
     n_steps: int,
     record_every: int,
     out: np.ndarray,
     failed_at: np.ndarray,
 ) -> None:
-    """Integrate every scenario of a batch; write samples every ``record_every`` steps.
+    """Advance every scenario of a batch by ``n_steps`` from ``t0``, in place in ``y``.
 
-    ``out`` has shape ``(batch, n_steps // record_every + 1, NCHANNEL)``. A scenario whose
-    state stops being finite keeps NaN from there on and ``failed_at`` holds the step.
+    A sample goes to ``out[b, k]`` after every ``record_every`` steps. A scenario whose
+    state stops being finite gets NaN samples from there on and ``failed_at`` holds the
+    time; scenarios with ``failed_at >= 0`` on entry are skipped.
     """
-    n_rec = out.shape[1]
-    for b in range(y0.shape[0]):
+    k1 = np.empty(NSTATE)
+    k2 = np.empty(NSTATE)
+    k3 = np.empty(NSTATE)
+    k4 = np.empty(NSTATE)
+    tmp = np.empty(NSTATE)
+    ch = np.empty(NCHANNEL)
+    for b in range(y.shape[0]):
+        if failed_at[b] >= 0.0:
+            out[b, :, :] = np.nan
+            continue
         p = params[b]
         u = inputs[b]
-        y = y0[b].copy()
-        k1 = np.empty(NSTATE)
-        k2 = np.empty(NSTATE)
-        k3 = np.empty(NSTATE)
-        k4 = np.empty(NSTATE)
-        tmp = np.empty(NSTATE)
-        ch = np.empty(NCHANNEL)
-        failed_at[b] = -1
-        evaluate(0.0, y, p, u, dt_in, k1, ch, True)
-        out[b, 0, :] = ch
-        rec = 1
+        yb = y[b]
+        rec = 0
         for n in range(n_steps):
-            t = n * dt
-            evaluate(t, y, p, u, dt_in, k1, ch, False)
+            t = t0 + n * dt
+            evaluate(t, yb, p, u, dt_in, k1, ch, False)
             for j in range(NSTATE):
-                tmp[j] = y[j] + 0.5 * dt * k1[j]
+                tmp[j] = yb[j] + 0.5 * dt * k1[j]
             evaluate(t + 0.5 * dt, tmp, p, u, dt_in, k2, ch, False)
             for j in range(NSTATE):
-                tmp[j] = y[j] + 0.5 * dt * k2[j]
+                tmp[j] = yb[j] + 0.5 * dt * k2[j]
             evaluate(t + 0.5 * dt, tmp, p, u, dt_in, k3, ch, False)
             for j in range(NSTATE):
-                tmp[j] = y[j] + dt * k3[j]
+                tmp[j] = yb[j] + dt * k3[j]
             evaluate(t + dt, tmp, p, u, dt_in, k4, ch, False)
             finite = True
             for j in range(NSTATE):
-                y[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-                if not np.isfinite(y[j]):
+                yb[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+                if not np.isfinite(yb[j]):
                     finite = False
             if not finite:
-                failed_at[b] = n + 1
-                for r in range(rec, n_rec):
-                    out[b, r, :] = np.nan
+                failed_at[b] = t + dt
+                out[b, rec:, :] = np.nan
                 break
-            if (n + 1) % record_every == 0 and rec < n_rec:
-                evaluate(t + dt, y, p, u, dt_in, k1, ch, True)
+            if (n + 1) % record_every == 0:
+                evaluate(t + dt, yb, p, u, dt_in, k1, ch, True)
                 out[b, rec, :] = ch
                 rec += 1
 
@@ -93,6 +96,10 @@ def _channels(t: float, y: np.ndarray, p: np.ndarray, u: np.ndarray, dt_in: floa
     return ch
 
 
+def _n_samples(duration: float, output_rate: float) -> int:
+    return int(np.floor(duration * output_rate + 1e-9))
+
+
 @dataclass(frozen=True)
 class RK4:
     """Fixed-step RK4 over a batch of scenarios.
@@ -109,13 +116,11 @@ class RK4:
         if not (0 < self.dt <= 0.02):
             raise ValueError(f"RK4 dt must be in (0, 0.02] s, got {self.dt}")
 
-    def steps(self, duration: float, output_rate: float) -> tuple[float, int, int]:
-        """Step, number of steps and steps per output sample for a run."""
+    def steps(self, output_rate: float) -> tuple[float, int]:
+        """The step actually used and the number of steps per output sample."""
         interval = 1.0 / output_rate
         per_sample = max(1, int(np.ceil(interval / self.dt - 1e-9)))
-        dt = interval / per_sample
-        n_samples = int(np.floor(duration * output_rate + 1e-9))
-        return dt, n_samples * per_sample, per_sample
+        return interval / per_sample, per_sample
 
     def integrate(
         self,
@@ -125,12 +130,31 @@ class RK4:
         dt_in: float,
         duration: float,
         output_rate: float,
+        progress: Progress | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Samples ``(batch, n, NCHANNEL)`` and the failed step per scenario (-1 if none)."""
-        dt, n_steps, every = self.steps(duration, output_rate)
-        out = np.empty((y0.shape[0], n_steps // every + 1, NCHANNEL))
-        failed = np.empty(y0.shape[0], dtype=np.int64)
-        rk4_batch(y0, params, inputs, dt_in, dt, n_steps, every, out, failed)
+        """Samples ``(batch, n + 1, NCHANNEL)`` and the failure time per scenario (-1: none).
+
+        ``progress`` is called with the fraction done after each chunk of simulated time.
+        """
+        dt, every = self.steps(output_rate)
+        batch = y0.shape[0]
+        n_rec = _n_samples(duration, output_rate)
+        out = np.empty((batch, n_rec + 1, NCHANNEL))
+        failed = np.full(batch, -1.0)
+        for b in range(batch):
+            out[b, 0] = _channels(0.0, y0[b], params[b], inputs[b], dt_in)
+        y = y0.copy()
+        chunk = max(1, int(10.0 * output_rate))  # about 10 s of simulated time
+        done = 0
+        while done < n_rec:
+            k = min(chunk, n_rec - done)
+            buf = np.empty((batch, k, NCHANNEL))
+            t0 = done * every * dt
+            rk4_batch(y, params, inputs, dt_in, t0, dt, k * every, every, buf, failed)
+            out[:, 1 + done : 1 + done + k] = buf
+            done += k
+            if progress is not None:
+                progress(done / n_rec)
         return out, failed
 
 
@@ -151,11 +175,13 @@ class ScipyReference:
         dt_in: float,
         duration: float,
         output_rate: float,
+        progress: Progress | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
-        n = int(np.floor(duration * output_rate + 1e-9)) + 1
+        """Samples ``(batch, n + 1, NCHANNEL)`` and the failure time per scenario (-1: none)."""
+        n = _n_samples(duration, output_rate) + 1
         t_eval = np.arange(n) / output_rate
         out = np.full((y0.shape[0], n, NCHANNEL), np.nan)
-        failed = np.full(y0.shape[0], -1, dtype=np.int64)
+        failed = np.full(y0.shape[0], -1.0)
         for b in range(y0.shape[0]):
             p, u = params[b], inputs[b]
             sol = solve_ivp(
@@ -169,7 +195,9 @@ class ScipyReference:
                 max_step=self.max_step,
             )
             if not sol.success:
-                failed[b] = sol.t.size
+                failed[b] = sol.t[-1] if sol.t.size else 0.0
             for k in range(sol.t.size):
                 out[b, k] = _channels(sol.t[k], sol.y[:, k], p, u, dt_in)
+            if progress is not None:
+                progress((b + 1) / y0.shape[0])
         return out, failed

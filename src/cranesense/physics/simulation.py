@@ -7,6 +7,7 @@ it was given. ``simulate_batch`` runs many scenarios in one compiled loop. SI un
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -198,15 +199,19 @@ class Simulation:
         self.crane = crane if crane is not None else load_crane(scenario.crane)
         self.solver = solver if solver is not None else RK4()
 
-    def solve(self) -> RunResult:
-        return simulate_batch([self.scenario], self.crane, self.solver)[0]
+    def solve(self, progress: Callable[[float], None] | None = None) -> RunResult:
+        """Run it; ``progress`` is called with the fraction done."""
+        return simulate_batch([self.scenario], self.crane, self.solver, progress=progress)[0]
 
 
 def simulate(
-    scenario: Scenario, crane: CraneSpec | None = None, solver: Solver | None = None
+    scenario: Scenario,
+    crane: CraneSpec | None = None,
+    solver: Solver | None = None,
+    progress: Callable[[float], None] | None = None,
 ) -> RunResult:
     """Run one scenario (see :class:`Simulation`)."""
-    return Simulation(scenario, crane, solver).solve()
+    return Simulation(scenario, crane, solver).solve(progress)
 
 
 def simulate_batch(
@@ -214,12 +219,14 @@ def simulate_batch(
     crane: CraneSpec | None = None,
     solver: Solver | None = None,
     raise_on_failure: bool = True,
+    progress: Callable[[float], None] | None = None,
 ) -> list[RunResult]:
     """Run many scenarios on one crane in one compiled loop.
 
     Scenarios of different output rates run in separate groups; shorter ones are cut from
-    the longest. A diverged run raises :class:`SimulationError` unless ``raise_on_failure``
-    is false, in which case its channels hold NaN from the failure on.
+    the longest; ``progress`` restarts for each group. A diverged run raises
+    :class:`SimulationError` unless ``raise_on_failure`` is false, in which case its channels
+    hold NaN from the failure on.
     """
     crane = crane if crane is not None else load_crane()
     solver = solver if solver is not None else RK4()
@@ -234,14 +241,15 @@ def simulate_batch(
         inputs = np.stack([_pad(s.inputs, n_in) for s in setups])
         params = np.stack([s.params for s in setups])
         y0 = np.stack([s.state0 for s in setups])
-        out, failed = solver.integrate(y0, params, inputs, INPUT_STEP, duration, rate)
+        out, failed = solver.integrate(
+            y0, params, inputs, INPUT_STEP, duration, rate, progress=progress
+        )
         for j, i in enumerate(idx):
             sc = scenarios[i]
             n = int(np.floor(sc.duration * rate + 1e-9)) + 1
             if failed[j] >= 0 and raise_on_failure:
-                t_fail = failed[j] / max(1, out.shape[1] - 1) * duration
                 raise SimulationError(
-                    f"scenario {sc.name!r} diverged near t = {t_fail:.3f} s (non-finite state)"
+                    f"scenario {sc.name!r} diverged at t = {failed[j]:.3f} s (non-finite state)"
                 )
             channels = {name: out[j, :n, c].copy() for c, name in enumerate(m.CHANNELS)}
             results[i] = RunResult(

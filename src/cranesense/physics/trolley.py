@@ -102,19 +102,23 @@ def static_wheel_loads(
     s = np.zeros(4) if settlement is None else np.asarray(settlement, dtype=float)
     q_ext = np.array([-vertical_force, pitch_moment, roll_moment])
     jac = np.column_stack([np.ones(4), x, y])
-    active = np.ones(4, dtype=bool)
-    for _ in range(4):
+    best: tuple[float, np.ndarray, np.ndarray] | None = None
+    # four wheels give 15 contact sets: try them all and keep the consistent one of least
+    # potential energy (unique except for a trolley rocking on a diagonal)
+    for mask in range(1, 16):
+        active = np.array([(mask >> i) & 1 == 1 for i in range(4)])
         j = jac[active]
-        stiff = k * j.T @ j
-        u, *_ = np.linalg.lstsq(stiff, q_ext - k * j.T @ s[active], rcond=None)
+        u, *_ = np.linalg.lstsq(k * j.T @ j, q_ext - k * j.T @ s[active], rcond=None)
         compression = -(jac @ u) - s
-        loads = np.where(active, k * compression, 0.0)
-        pulling = active & (loads < 0)
-        lifting_on = ~active & (compression > 0)
-        if not pulling.any() and not lifting_on.any():
-            return np.maximum(loads, 0.0), u
-        if pulling.any():
-            active[np.argmin(np.where(active, loads, np.inf))] = False
-        else:
-            active[np.argmax(np.where(~active, compression, -np.inf))] = True
-    raise RuntimeError("no static equilibrium on the wheels: the trolley overturns")
+        tol = 1e-9 * (abs(vertical_force) / k + np.abs(s).max() + 1e-12)
+        if np.any(compression[active] < -tol) or np.any(compression[~active] > tol):
+            continue
+        residual = jac.T @ (k * np.where(active, compression, 0.0)) + q_ext
+        if np.abs(residual).max() > 1e-6 * max(abs(vertical_force), 1.0):
+            continue
+        energy = 0.5 * k * np.sum(np.maximum(compression, 0.0) ** 2) - q_ext @ u
+        if best is None or energy < best[0] - 1e-9 * abs(energy):
+            best = (energy, np.maximum(k * compression, 0.0) * active, u)
+    if best is None:
+        raise RuntimeError("no static equilibrium on the wheels: the trolley overturns")
+    return best[1], best[2]

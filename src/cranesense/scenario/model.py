@@ -11,7 +11,14 @@ import math
 from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    field_validator,
+    model_serializer,
+    model_validator,
+)
 
 TURBULENCE = Literal["none", "paper", "kaimal", "davenport"]
 SWING = Literal["exact", "linear", "cubic"]
@@ -42,6 +49,11 @@ class Profile(BaseModel):
             raise ValueError("profile values must be finite")
         return points
 
+    @model_serializer
+    def _as_list(self) -> list[list[float]]:
+        # serialise as the file form [[t, value], ...]
+        return [list(p) for p in self.points]
+
     @classmethod
     def constant(cls, value: float) -> Profile:
         return cls(points=((0.0, float(value)),))
@@ -66,7 +78,9 @@ class _Section(BaseModel):
     @classmethod
     def _profiles(cls, value: object, info) -> object:
         field = cls.model_fields.get(info.field_name)
-        if field is not None and field.annotation is Profile and not isinstance(value, Profile):
+        if field is not None and field.annotation is Profile:
+            if isinstance(value, Profile) or (isinstance(value, dict) and "points" in value):
+                return value
             return {"points": value}
         return value
 
