@@ -39,16 +39,22 @@ def contact_load(compression: float, compression_rate: float, k: float, c: float
     return n if n > 0.0 else 0.0
 
 
+MAX_RELAXATION = 250.0
+"""Fastest relaxation of the lateral friction force [1/s]; keeps fast slides non-stiff."""
+
+
 @njit(cache=True)
 def dahl_rate(force: float, slide_rate: float, stiffness: float, limit: float) -> float:
     """Rate of the lateral wheel-rail friction force (Dahl model).
 
     Elastic with ``stiffness`` at small slides, saturating at ``limit`` (= mu * sum N) in
-    sustained sliding; the trolley thus keeps a lateral offset after a slip. ``limit`` is
-    floored at 1 kN so the model stays non-stiff while the trolley is nearly airborne.
+    sustained sliding; the trolley thus keeps a lateral offset after a slip. The relaxation
+    rate ``stiffness * |slide_rate| / limit`` is capped at :data:`MAX_RELAXATION`, so that a
+    fast slide on a low friction limit stays integrable with a fixed step; the force the
+    rails apply is clipped to ``limit`` separately.
     """
-    limit = max(limit, 1.0e3)
-    return stiffness * (slide_rate - abs(slide_rate) * force / limit)
+    relaxation = stiffness * abs(slide_rate) / max(limit, 1.0)
+    return stiffness * slide_rate - min(relaxation, MAX_RELAXATION) * force
 
 
 @njit(cache=True)
