@@ -12,7 +12,6 @@ Metadata keys (strings; JSON where noted): ``cranesense.version``, ``cranesense.
 from __future__ import annotations
 
 import json
-import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -141,9 +140,8 @@ class RunFile:
 
     def to_result(self) -> RunResult:
         """The run as a :class:`RunResult` (its channels include the constant columns)."""
-        extra = {
-            k[len(EXTRA_PREFIX) :]: v for k, v in self.metadata.items() if k.startswith(EXTRA_PREFIX)
-        }
+        n = len(EXTRA_PREFIX)
+        extra = {k[n:]: v for k, v in self.metadata.items() if k.startswith(EXTRA_PREFIX)}
         return RunResult(
             channels=dict(self.channels),
             crane=self.crane,
@@ -208,7 +206,7 @@ def _nominal(source: Path, data: dict[str, Any]) -> dict[str, float]:
     out = {}
     for w in WHEELS:
         value = data[w]
-        if isinstance(value, bool) or not isinstance(value, int | float) or math.isnan(value):
+        if isinstance(value, bool) or not isinstance(value, int | float):
             raise RunFileError(f"{source}: metadata {NOMINAL_KEY}[{w}] = {value!r} is not a number")
         out[w] = float(value)
     return out

@@ -118,9 +118,7 @@ def read_run(path: str | os.PathLike[str]) -> tuple[dict[str, np.ndarray], dict[
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise RunFileError(f"{source}: not a readable Parquet run file ({first})") from None
     raw = table.schema.metadata or {}
-    metadata = {
-        k.decode("utf-8", "replace"): v.decode("utf-8", "replace") for k, v in raw.items()
-    }
+    metadata = {k.decode("utf-8", "replace"): v.decode("utf-8", "replace") for k, v in raw.items()}
     version = metadata.pop(FORMAT_KEY, None)
     if version is None:
         raise RunFileError(f"{source}: not a cranesense run file (no {FORMAT_KEY!r} marker)")

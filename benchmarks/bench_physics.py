@@ -1,0 +1,112 @@
+"""Speed of the reduced-order model.
+
+Prints the real-time factor (simulated seconds per wall-clock second) of one 10 s
+``paper-hazard`` run and of a batch of 256 varied scenarios on one core, with the machine.
+Run: ``python benchmarks/bench_physics.py [--batch 256] [--repeat 5]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+
+import numba
+import numpy as np
+
+from cranesense.physics.integrators import RK4, ScipyReference
+from cranesense.physics.simulation import simulate, simulate_batch
+from cranesense.scenario import load_scenario
+
+
+def cpu_name() -> str:
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
+
+
+def varied(n: int, seed: int = 0) -> list:
+    """n scenarios spread over the paper's input space (torque, load, wind, direction)."""
+    rng = np.random.default_rng(seed)
+    base = load_scenario("paper-hazard")
+    out = []
+    for i in range(n):
+        torque = rng.uniform(7500, 13000)
+        wind = rng.uniform(9.2, 35.0)
+        out.append(
+            base.replace(
+                name=f"bench-{i}",
+                seed=i,
+                payload={
+                    "mass": float(rng.choice([0.0, 20000.0])),
+                    "rope_length": 8 + 8 * rng.random(),
+                },
+                trolley={"torque": [[0.0, 0.0], [3.0, torque], [10.0, torque]]},
+                wind={
+                    "mean_speed": [[0.0, 0.3 * wind], [3.0, wind], [10.0, wind]],
+                    "direction": float(rng.uniform(0, 2 * np.pi)),
+                    "turbulence": str(rng.choice(["paper", "kaimal", "davenport"])),
+                    "intensity": float(rng.uniform(0.05, 0.2)),
+                },
+            )
+        )
+    return out
+
+
+def best_of(repeat: int, fn) -> float:
+    times = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return min(times)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--batch", type=int, default=256)
+    ap.add_argument("--repeat", type=int, default=5)
+    args = ap.parse_args()
+
+    print(
+        f"machine: {cpu_name()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+        f"numpy {np.__version__}, numba {numba.__version__}"
+    )
+    hazard = load_scenario("paper-hazard")
+    t = time.perf_counter()
+    simulate(hazard)
+    print(f"first call (compile or load cached kernels): {time.perf_counter() - t:.2f} s")
+
+    one = best_of(args.repeat, lambda: simulate(hazard))
+    dt, _ = RK4().steps(hazard.output_rate)
+    print(
+        f"one {hazard.duration:.0f} s paper-hazard run, RK4 dt={dt * 1e3:.1f} ms: "
+        f"{one * 1e3:.1f} ms wall, real-time factor {hazard.duration / one:,.0f}x (target 50x)"
+    )
+
+    ref = best_of(1, lambda: simulate(hazard, solver=ScipyReference()))
+    print(
+        f"same run with the solve_ivp reference (DOP853): {ref:.2f} s wall, "
+        f"real-time factor {hazard.duration / ref:,.1f}x"
+    )
+
+    scenarios = varied(args.batch)
+    total = sum(s.duration for s in scenarios)
+    batch = best_of(max(1, args.repeat // 2), lambda: simulate_batch(scenarios))
+    print(
+        f"batch of {args.batch} varied scenarios ({total:,.0f} s simulated), one core: "
+        f"{batch:.2f} s wall, aggregated real-time factor {total / batch:,.0f}x "
+        f"(target 1,000x per core)"
+    )
+
+
+if __name__ == "__main__":
+    main()

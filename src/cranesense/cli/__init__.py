@@ -1,0 +1,1 @@
+"""The ``cranesense`` command line (typer): scenarios, simulate, assess, demo."""

@@ -1,0 +1,64 @@
+"""The ``cranesense`` console script: ``cranesense.cli.main:app``."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+import typer
+from typer._click.exceptions import ClickException, UsageError  # typer 0.29 vendors click
+from typer.core import TyperGroup
+
+from cranesense.cli import assess, demo, scenarios, simulate
+from cranesense.cli._common import USAGE_ERROR, print_error
+
+
+class OneLineErrors(TyperGroup):
+    """Typer's command group, with usage errors as one ``error:`` line (exit code 2).
+
+    Bare ``cranesense`` shows the help.
+    """
+
+    def main(
+        self,
+        args: Sequence[str] | None = None,
+        prog_name: str | None = None,
+        complete_var: str | None = None,
+        standalone_mode: bool = True,
+        **extra: Any,
+    ) -> Any:
+        args = list(sys.argv[1:] if args is None else args) or ["--help"]
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, False, **extra)
+        try:
+            rv = super().main(args, prog_name, complete_var, False, **extra)
+        except UsageError as exc:
+            ctx = exc.ctx
+            hint = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
+            print_error(f"{exc.format_message()}{hint}")
+            sys.exit(USAGE_ERROR)
+        except ClickException as exc:
+            print_error(exc.format_message())
+            sys.exit(exc.exit_code)
+        except typer.Abort:
+            print_error("aborted")
+            sys.exit(1)
+        sys.exit(rv if isinstance(rv, int) else 0)
+
+
+app = typer.Typer(
+    name="cranesense",
+    cls=OneLineErrors,
+    help="Operational safety of hydropower gantry cranes: simulate, assess, plot. "
+    "Verdicts are advisory; cranesense is not a certified safety function.",
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+app.command("scenarios")(scenarios.scenarios)
+app.command("simulate")(simulate.simulate)
+app.command("assess")(assess.assess)
+app.command("demo")(demo.demo)
+
+if __name__ == "__main__":  # pragma: no cover
+    app()

@@ -1,0 +1,166 @@
+"""User mistakes: exit code 2, one ``error:`` line on stderr naming the key, no traceback."""
+
+import json
+import re
+import subprocess
+from importlib import resources
+
+import pyarrow as pa
+import pytest
+from pyarrow import parquet as pq
+
+from cranesense.cli.main import app
+from cranesense.store import read_run, write_run
+
+from .conftest import builtin_text
+
+
+def _crane_preset_text() -> str:
+    return (resources.files("cranesense.spec.presets") / "hydropower-150t.toml").read_text()
+
+
+def _edit(text: str, pattern: str, replacement: str) -> str:
+    new, n = re.subn(pattern, replacement, text, count=1, flags=re.MULTILINE)
+    assert n == 1, f"pattern {pattern!r} not found"
+    return new
+
+
+def _no_payload_mass(text: str) -> str:
+    head, payload = text.split("[payload]", 1)
+    return head + "[payload]" + _edit(payload, r"^mass\s*=.*\n", "")
+
+
+SCENARIO_CASES = {
+    "missing payload mass": (_no_payload_mass, ["payload.mass", "missing"]),
+    "duration not a number": (
+        lambda t: _edit(t, r"^duration\s*=.*$", 'duration = "ten"'),
+        ["duration", "'ten'"],
+    ),
+    "negative mass": (
+        lambda t: _edit(t, r"^mass\s*=.*$", "mass = -5.0"),
+        ["payload.mass", "-5.0"],
+    ),
+    "unknown turbulence": (
+        lambda t: _edit(t, r"^turbulence\s*=.*$", 'turbulence = "gusty"'),
+        ["wind.turbulence", "'gusty'"],
+    ),
+}
+
+
+def _check_one_line(result, *needles: str) -> str:
+    assert result.exit_code == 2, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    line = lines[0]
+    assert line.startswith("error: ")
+    for needle in needles:
+        assert needle in line
+    assert "Traceback" not in result.output
+    assert not isinstance(result.exception, Exception)  # SystemExit only
+    return line
+
+
+@pytest.mark.parametrize("case", list(SCENARIO_CASES))
+def test_bad_scenario_file(runner, tmp_path, case):
+    change, needles = SCENARIO_CASES[case]
+    path = tmp_path / "bad.toml"
+    path.write_text(change(builtin_text("calm")))
+    result = runner.invoke(app, ["simulate", str(path), "--out", str(tmp_path / "x.parquet")])
+    _check_one_line(result, str(path), *needles)
+    assert not (tmp_path / "x.parquet").exists()
+
+
+def test_crane_with_a_wrong_unit(runner, tmp_path):
+    crane = tmp_path / "crane.toml"
+    crane.write_text(
+        _edit(
+            _crane_preset_text(),
+            r'^mass = \{ value = [0-9.]+, unit = "kg"',
+            'mass = { value = 1.0, unit = "t"',
+        )
+    )
+    result = runner.invoke(
+        app, ["simulate", "calm", "--crane", str(crane), "--out", str(tmp_path / "x.parquet")]
+    )
+    _check_one_line(result, str(crane), "trolley.mass", "'t'", "'kg'")
+
+
+@pytest.mark.parametrize(
+    ("args", "needles"),
+    [
+        (["simulate", "{tmp}/nothere.toml"], ["nothere.toml", "no such file"]),
+        (["simulate", "no-such-scenario"], ["'no-such-scenario'", "calm"]),
+        (["simulate", "calm", "--crane", "no-such-crane"], ["'no-such-crane'", "hydropower-150t"]),
+        (["assess", "{tmp}/nothere.parquet"], ["nothere.parquet", "no such file"]),
+        (["assess", "{tmp}"], ["is a directory"]),
+    ],
+)
+def test_missing_things(runner, tmp_path, args, needles):
+    args = [a.format(tmp=tmp_path) for a in args]
+    _check_one_line(runner.invoke(app, args), *needles)
+
+
+def test_assess_a_parquet_that_is_not_a_run(runner, tmp_path):
+    path = tmp_path / "other.parquet"
+    pq.write_table(pa.table({"time": [0.0, 1.0]}), path)
+    _check_one_line(runner.invoke(app, ["assess", str(path)]), str(path), "not a cranesense run")
+    text = tmp_path / "notes.parquet"
+    text.write_text("hello")
+    _check_one_line(runner.invoke(app, ["assess", str(text)]), str(text), "Parquet")
+
+
+@pytest.mark.parametrize(
+    ("change", "needles"),
+    [
+        (lambda m: m.pop("cranesense.crane"), ["cranesense.crane"]),
+        (lambda m: m.update({"cranesense.crane": "{not json"}), ["cranesense.crane", "JSON"]),
+        (
+            lambda m: m.update(
+                {"cranesense.nominal_wheel_load": json.dumps({"FL": 1.0, "FR": 2.0})}
+            ),
+            ["cranesense.nominal_wheel_load", "RL"],
+        ),
+        (
+            lambda m: m.update(
+                {
+                    "cranesense.crane": json.dumps(
+                        {**json.loads(m["cranesense.crane"]), "safety": {"wheel_load_alarm": 2}}
+                    )
+                }
+            ),
+            ["cranesense.crane", "safety"],
+        ),
+    ],
+)
+def test_assess_a_run_with_broken_metadata(runner, tmp_path, short_run, change, needles):
+    channels, metadata = read_run(short_run)
+    change(metadata)
+    path = write_run(tmp_path / "broken.parquet", channels, metadata)
+    _check_one_line(runner.invoke(app, ["assess", str(path)]), str(path), *needles)
+
+
+def test_run_without_a_needed_column(runner, tmp_path, short_run):
+    channels, metadata = read_run(short_run)
+    del channels["vertical_lift"]
+    path = write_run(tmp_path / "partial.parquet", channels, metadata)
+    _check_one_line(runner.invoke(app, ["assess", str(path)]), str(path), "vertical_lift")
+
+
+def test_real_process_prints_one_line_and_no_traceback(cranesense_exe, tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text(_edit(builtin_text("calm"), r"^turbulence\s*=.*$", 'turbulence = "gusty"'))
+    proc = subprocess.run(
+        [cranesense_exe, "simulate", str(path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 2
+    assert proc.stdout == ""
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert lines[0].startswith("error: ") and "wind.turbulence" in lines[0] and "gusty" in lines[0]
+    assert "Traceback" not in proc.stderr
+    assert list(tmp_path.iterdir()) == [path]
