@@ -19,7 +19,7 @@ import numpy as np
 
 from cranesense.physics.integrators import RK4, ScipyReference
 from cranesense.physics.simulation import simulate, simulate_batch
-from cranesense.scenario import load_scenario
+from cranesense.spec import load_scenario
 
 
 def cpu_name() -> str:

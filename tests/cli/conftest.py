@@ -15,7 +15,7 @@ SHORT_DURATION = 2.0
 
 def builtin_text(name: str) -> str:
     """The TOML text of a built-in scenario."""
-    return (resources.files("cranesense.scenario.builtin") / f"{name}.toml").read_text()
+    return (resources.files("cranesense.spec.scenarios") / f"{name}.toml").read_text()
 
 
 @pytest.fixture(scope="session")

@@ -3,7 +3,7 @@
 from cranesense.cli import demo as demo_cmd
 from cranesense.cli import runfile
 from cranesense.cli.main import app
-from cranesense.scenario import scenario_names
+from cranesense.spec import scenario_names
 
 PNG = b"\x89PNG\r\n\x1a\n"
 

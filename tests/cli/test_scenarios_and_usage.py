@@ -5,7 +5,7 @@ import subprocess
 import pytest
 
 from cranesense.cli.main import app
-from cranesense.scenario import load_scenario, scenario_names
+from cranesense.spec import load_scenario, scenario_names
 
 
 def test_scenarios_lists_every_builtin_with_its_description(runner):

@@ -11,8 +11,7 @@ from cranesense.cli.main import app
 from cranesense.physics import simulation
 from cranesense.physics.model import CHANNELS
 from cranesense.physics.simulation import payload_mass
-from cranesense.scenario import load_scenario
-from cranesense.spec import WHEELS, CraneSpec, load_crane
+from cranesense.spec import WHEELS, CraneSpec, load_crane, load_scenario
 from cranesense.store import read_run
 
 from .conftest import SHORT_DURATION

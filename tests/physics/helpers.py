@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cranesense.scenario import Scenario, parse_scenario
+from cranesense.spec import Scenario, parse_scenario
 
 
 def still_scenario(**sections: object) -> Scenario:

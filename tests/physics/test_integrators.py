@@ -7,7 +7,7 @@ import pytest
 
 from cranesense.physics.integrators import RK4, ScipyReference
 from cranesense.physics.simulation import SimulationError, simulate, simulate_batch
-from cranesense.scenario import load_scenario
+from cranesense.spec import load_scenario
 
 
 @pytest.fixture(scope="module")

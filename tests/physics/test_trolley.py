@@ -7,7 +7,7 @@ import pytest
 
 from cranesense.physics.simulation import payload_mass, simulate
 from cranesense.physics.trolley import static_wheel_loads, wheel_offsets
-from cranesense.scenario import load_scenario
+from cranesense.spec import load_scenario
 from tests.physics.helpers import still_scenario
 
 G = 9.80665

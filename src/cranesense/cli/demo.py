@@ -14,7 +14,7 @@ from cranesense.cli.assess import assess_run_file
 from cranesense.cli.render import print_assessment
 from cranesense.cli.simulate import ensure_folder, resolve_crane, run_scenario
 from cranesense.report import save_run_figure
-from cranesense.scenario import load_scenario, scenario_names
+from cranesense.spec import load_scenario, scenario_names
 
 DEMO_SCENARIOS: tuple[str, ...] = ("paper-hazard", "calm", "storm-gust")
 """Built-in scenarios the demo runs, in order; missing ones are skipped with a note."""

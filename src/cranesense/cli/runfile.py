@@ -22,8 +22,7 @@ from pydantic import ValidationError
 
 import cranesense
 from cranesense.physics.simulation import RunResult, payload_mass
-from cranesense.scenario import Scenario, parse_scenario
-from cranesense.spec import WHEELS, CraneSpec, SpecError
+from cranesense.spec import WHEELS, CraneSpec, Scenario, SpecError, parse_scenario
 from cranesense.spec.loading import format_validation_error
 from cranesense.store import RunFileError, read_run, write_run
 

@@ -6,8 +6,7 @@ from rich.table import Table
 from rich.text import Text
 
 from cranesense.cli._common import console
-from cranesense.scenario import load_scenario, scenario_names
-from cranesense.spec import SpecError
+from cranesense.spec import SpecError, load_scenario, scenario_names
 
 
 def scenarios() -> None:

@@ -17,8 +17,7 @@ from cranesense.cli import runfile
 from cranesense.cli._common import console, err_console, fail, user_errors
 from cranesense.physics import simulation
 from cranesense.physics.simulation import RunResult
-from cranesense.scenario import Scenario, load_scenario
-from cranesense.spec import CraneSpec, crane_presets, load_crane
+from cranesense.spec import CraneSpec, Scenario, crane_presets, load_crane, load_scenario
 
 PROGRESS_MIN_DURATION = 60.0
 """Simulated duration [s] from which a progress bar is shown (if ``simulate`` reports)."""

@@ -17,8 +17,7 @@ from cranesense.physics.integrators import RK4, ScipyReference
 from cranesense.physics.swing import SWING_VARIANTS
 from cranesense.physics.trolley import bilateral_compliance, static_wheel_loads, wheel_offsets
 from cranesense.physics.wind import gust_series, height_factor
-from cranesense.scenario import Scenario
-from cranesense.spec import WHEELS, CraneSpec, load_crane
+from cranesense.spec import WHEELS, CraneSpec, Scenario, load_crane
 
 INPUT_STEP = 0.01
 """Sampling step of the input profiles and the gusty wind [s]; linear in between."""

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.cm import ScalarMappable
+from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 
 from cranesense.spec import SafetyLimits
@@ -21,40 +23,40 @@ def envelope_figure(
     ratio: np.ndarray,
     limits: SafetyLimits,
     title: str,
+    sweeps: Sequence[tuple[str, np.ndarray, np.ndarray]] = (),
     point: tuple[float, float, int] | None = None,
 ) -> Figure:
-    """One panel per payload mass: filled contours of ``ratio[load, wind, torque]``.
+    """One panel per payload mass with iso-lines of ``ratio[load, wind, torque]``.
 
-    The warning and alarm limits (and lift-off, where reached) are drawn as labelled lines;
-    ``point`` = (wind speed [m/s], torque [N*m], panel index) marks a current state.
+    Colours keep their meaning across cranes (green 1, red 0: lift-off); the warning and alarm
+    limits are drawn where the grid reaches them. ``sweeps`` = (label, wind speeds, ratio)
+    lines go on an extra panel that reaches as far as lift-off; ``point`` = (wind speed [m/s],
+    torque [N*m], panel index) marks a current state.
     """
-    fig = Figure(figsize=(5.2 * len(payload_masses), 4.4), layout="constrained")
+    n = len(payload_masses) + (1 if sweeps else 0)
+    fig = Figure(figsize=(4.8 * n, 4.4), layout="constrained")
     FigureCanvasAgg(fig)
-    axes = fig.subplots(1, len(payload_masses), squeeze=False)[0]
-    levels = np.linspace(0.0, 1.0, 21)
-    lines = sorted({0.0, 1.0 - limits.wheel_load_alarm, 1.0 - limits.wheel_load_warning})
-    for k, (ax, mass) in enumerate(zip(axes, payload_masses, strict=True)):
+    axes = fig.subplots(1, n, squeeze=False)[0]
+    norm = Normalize(0.0, 1.0)
+    warn, alarm = 1.0 - limits.wheel_load_warning, 1.0 - limits.wheel_load_alarm
+    filled = None
+    for k, mass in enumerate(payload_masses):
+        ax = axes[k]
         grid = ratio[k].T  # torque rows, wind columns
+        lowest = float(np.min(grid))
+        levels = np.linspace(min(lowest, 0.999), 1.0, 11)
         filled = ax.contourf(
-            wind_speeds,
-            torques / 1e3,
-            grid,
-            levels=levels,
-            cmap="RdYlGn",
-            vmin=0.0,
-            vmax=1.0,
-            extend="both",
+            wind_speeds, torques / 1e3, grid, levels=levels, cmap="RdYlGn", norm=norm
         )
-        contour = ax.contour(
-            wind_speeds,
-            torques / 1e3,
-            grid,
-            levels=lines,
-            colors=["black", "#d1495b", "#b8860b"][: len(lines)],
-            linewidths=1.6,
+        iso = ax.contour(
+            wind_speeds, torques / 1e3, grid, levels=levels[1:-1:2], colors="black", linewidths=0.6
         )
-        ax.clabel(contour, fmt=lambda v: "lift-off" if v == 0 else f"{v:.0%}", fontsize=8)
-        lowest = float(np.min(ratio[k]))
+        ax.clabel(iso, fmt="%.3f", fontsize=7)
+        for value, colour in ((warn, "#b8860b"), (alarm, "#d1495b"), (0.0, "black")):
+            if lowest <= value:
+                ax.contour(
+                    wind_speeds, torques / 1e3, grid, levels=[value], colors=colour, linewidths=2.0
+                )
         ax.set_title(f"hoisted gate {mass / 1000:g} t: lowest ratio {lowest:.3f}", fontsize=10)
         ax.set_xlabel("mean wind speed [m/s]")
         ax.set_ylabel("trolley wheel torque [kN*m]")
@@ -69,8 +71,26 @@ def envelope_figure(
                 label="current",
             )
             ax.legend(loc="lower left", fontsize=8)
-    bar = fig.colorbar(filled, ax=list(axes), shrink=0.9)
-    bar.set_label("minimum wheel load / nominal")
+    if filled is not None:
+        bar = fig.colorbar(
+            ScalarMappable(norm=norm, cmap="RdYlGn"),
+            ax=list(axes[:-1] if sweeps else axes),
+            shrink=0.9,
+        )
+        bar.set_label("minimum wheel load / nominal")
+    if sweeps:
+        ax = axes[-1]
+        for label, speeds, values in sweeps:
+            ax.plot(speeds, values, marker=".", label=label)
+        ax.axhline(warn, color="#b8860b", linestyle="--", linewidth=1, label="warning")
+        ax.axhline(alarm, color="#d1495b", linestyle="--", linewidth=1, label="alarm")
+        ax.axhline(0.0, color="black", linewidth=1, label="lift-off")
+        ax.set_ylim(-0.05, 1.05)
+        ax.set_xlabel("mean wind speed [m/s]")
+        ax.set_ylabel("minimum wheel load / nominal")
+        ax.set_title("beyond the grid: where lift-off starts", fontsize=10)
+        ax.legend(fontsize=7, loc="lower left")
+        ax.grid(alpha=0.3)
     fig.suptitle(title, fontsize=11)
     return fig
 

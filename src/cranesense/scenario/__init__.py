@@ -1,29 +1,8 @@
-"""Scenarios: time profiles of the crane's inputs (drive torques, hoisting, wind) and faults."""
+"""Scenario building: time profiles of the crane's inputs (torque ramps, wind) and faults.
 
-from cranesense.scenario.loading import load_scenario, parse_scenario, scenario_names
-from cranesense.scenario.model import (
-    GantrySettings,
-    HoistSettings,
-    ModelSettings,
-    PayloadSettings,
-    Profile,
-    Scenario,
-    TrackSettings,
-    TrolleySettings,
-    WindSettings,
-)
+The scenario file format itself lives in :mod:`cranesense.spec`.
+"""
 
-__all__ = [
-    "GantrySettings",
-    "HoistSettings",
-    "ModelSettings",
-    "PayloadSettings",
-    "Profile",
-    "Scenario",
-    "TrackSettings",
-    "TrolleySettings",
-    "WindSettings",
-    "load_scenario",
-    "parse_scenario",
-    "scenario_names",
-]
+from cranesense.scenario.ramps import ramp_scenario
+
+__all__ = ["ramp_scenario"]

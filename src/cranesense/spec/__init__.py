@@ -1,4 +1,4 @@
-"""Crane parameter sets: typed, in SI units, with the provenance of every value."""
+"""Crane parameter sets (typed, SI units, provenance per value) and scenario files."""
 
 from cranesense.spec.crane import (
     WHEELS,
@@ -12,7 +12,26 @@ from cranesense.spec.crane import (
     Trolley,
     WheelRail,
 )
-from cranesense.spec.loading import SpecError, crane_presets, load_crane, parse_crane
+from cranesense.spec.loading import (
+    SpecError,
+    crane_presets,
+    load_crane,
+    load_scenario,
+    parse_crane,
+    parse_scenario,
+    scenario_names,
+)
+from cranesense.spec.scenario import (
+    GantrySettings,
+    HoistSettings,
+    ModelSettings,
+    PayloadSettings,
+    Profile,
+    Scenario,
+    TrackSettings,
+    TrolleySettings,
+    WindSettings,
+)
 
 __all__ = [
     "WHEELS",
@@ -20,13 +39,25 @@ __all__ = [
     "CraneSpec",
     "Environment",
     "Gantry",
+    "GantrySettings",
     "Gate",
     "Hoist",
+    "HoistSettings",
+    "ModelSettings",
+    "PayloadSettings",
+    "Profile",
     "SafetyLimits",
+    "Scenario",
     "SpecError",
+    "TrackSettings",
     "Trolley",
+    "TrolleySettings",
     "WheelRail",
+    "WindSettings",
     "crane_presets",
     "load_crane",
+    "load_scenario",
     "parse_crane",
+    "parse_scenario",
+    "scenario_names",
 ]

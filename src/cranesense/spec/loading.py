@@ -1,4 +1,4 @@
-"""Reading crane files (TOML) and turning validation errors into one clear line."""
+"""Reading crane and scenario files (TOML), turning validation errors into one clear line."""
 
 from __future__ import annotations
 
@@ -10,8 +10,10 @@ from typing import Any
 from pydantic import BaseModel, ValidationError
 
 from cranesense.spec.crane import CraneSpec
+from cranesense.spec.scenario import Scenario
 
 _PRESETS = "cranesense.spec.presets"
+_SCENARIOS = "cranesense.spec.scenarios"
 
 
 class SpecError(ValueError):
@@ -146,3 +148,31 @@ def load_crane(name_or_path: str | Path | None = None) -> CraneSpec:
             f"crane {text!r}: neither a preset ({', '.join(crane_presets())}) nor a file"
         )
     return parse_crane(read_toml(path), source=str(path))
+
+
+def scenario_names() -> list[str]:
+    """Names of the built-in scenarios."""
+    files = resources.files(_SCENARIOS).iterdir()
+    return sorted(f.name[: -len(".toml")] for f in files if f.name.endswith(".toml"))
+
+
+def parse_scenario(data: dict[str, Any], source: str = "scenario") -> Scenario:
+    """Validate a scenario mapping (as read from TOML)."""
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as exc:
+        raise SpecError(format_validation_error(source, exc, data)) from None
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """A built-in scenario by name, or a scenario TOML file."""
+    text = str(name_or_path)
+    if text in scenario_names():
+        with resources.as_file(resources.files(_SCENARIOS) / f"{text}.toml") as p:
+            return parse_scenario(read_toml(p), source=f"scenario {text}")
+    path = Path(text)
+    if not path.exists() and path.suffix != ".toml":
+        raise SpecError(
+            f"scenario {text!r}: neither a built-in ({', '.join(scenario_names())}) nor a file"
+        )
+    return parse_scenario(read_toml(path), source=str(path))

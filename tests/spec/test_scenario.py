@@ -5,8 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cranesense.scenario import Profile, Scenario, load_scenario, parse_scenario, scenario_names
-from cranesense.spec import SpecError
+from cranesense.spec import (
+    Profile,
+    Scenario,
+    SpecError,
+    load_scenario,
+    parse_scenario,
+    scenario_names,
+)
 
 
 def test_builtins_are_listed_and_valid():

@@ -1,7 +1,8 @@
 """The trolley's safe operating envelope: how far its wheels unload over wind and drive torque.
 
 For each payload mass, mean wind speed and trolley wheel torque, a run like the paper's
-hazardous case (torque ramped up over 3 s from rest while the mean wind rises to its value) is
+hazardous case (:func:`cranesense.scenario.ramp_scenario`: torque ramped up over 3 s from rest
+while the mean wind rises to its value) is
 simulated and the smallest wheel load over the run and the four wheels, as a fraction of its
 nominal load, is kept. 1 means unchanged, 0.8 is the paper's alarm limit, 0 is lift-off.
 SI units: m/s, N*m, kg, rad.
@@ -15,39 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from cranesense.physics.simulation import simulate_batch
-from cranesense.scenario import Scenario, parse_scenario
+from cranesense.scenario import ramp_scenario
 from cranesense.spec import WHEELS, CraneSpec
-
-
-def envelope_scenario(
-    wind_speed: float,
-    torque: float,
-    payload_mass: float,
-    direction: float = 0.0,
-    duration: float = 10.0,
-    turbulence: str = "paper",
-    intensity: float = 0.1,
-    seed: int = 0,
-) -> Scenario:
-    """The run behind one envelope point."""
-    ramp = min(3.0, duration)
-    return parse_scenario(
-        {
-            "name": f"envelope-{wind_speed:g}-{torque:g}-{payload_mass:g}",
-            "duration": duration,
-            "output_rate": 50.0,
-            "seed": seed,
-            "payload": {"mass": payload_mass, "rope_length": 12.0},
-            "trolley": {"torque": [[0.0, 0.0], [ramp, torque]]},
-            "wind": {
-                "mean_speed": [[0.0, 0.34 * wind_speed], [ramp, wind_speed]],
-                "direction": direction,
-                "turbulence": turbulence,
-                "intensity": intensity,
-            },
-        },
-        source="envelope",
-    )
 
 
 def min_wheel_load_ratio(results: Sequence) -> np.ndarray:
@@ -95,7 +65,7 @@ def operating_envelope(
     ratio = np.empty((masses.size, winds.size, torq.size))
     for k, mass in enumerate(masses):
         runs = [
-            envelope_scenario(v, t, mass, direction, **scenario_options)  # type: ignore[arg-type]
+            ramp_scenario(v, t, mass, direction, **scenario_options)  # type: ignore[arg-type]
             for v in winds
             for t in torq
         ]
@@ -105,27 +75,49 @@ def operating_envelope(
     return Envelope(winds, torq, masses, direction, ratio)
 
 
+def wind_sweep(
+    crane: CraneSpec,
+    wind_speeds: Sequence[float],
+    torque: float,
+    payload_mass: float,
+    direction: float = 0.0,
+    **scenario_options: object,
+) -> np.ndarray:
+    """Minimum wheel-load ratio along a line of mean wind speeds at one torque and load."""
+    runs = [
+        ramp_scenario(v, torque, payload_mass, direction, **scenario_options)  # type: ignore[arg-type]
+        for v in wind_speeds
+    ]
+    return min_wheel_load_ratio(simulate_batch(runs, crane))
+
+
 def liftoff_wind_speed(
     crane: CraneSpec,
     torque: float,
     payload_mass: float,
     direction: float = 0.0,
     highest: float = 150.0,
+    step: float = 5.0,
     tolerance: float = 0.5,
     **scenario_options: object,
 ) -> float | None:
-    """Lowest mean wind speed at which a wheel lifts (ratio reaches 0), by bisection.
+    """Lowest mean wind speed at which a wheel lifts (ratio reaches 0).
 
-    Returns None when no wheel lifts up to ``highest`` m/s.
+    The response is not monotonic once the trolley slides into its flanges, so the speeds are
+    scanned every ``step`` m/s and the first bracket is refined by bisection. Returns None
+    when no wheel lifts up to ``highest`` m/s.
     """
+    speeds = np.arange(step, highest + 0.5 * step, step)
+    ratios = wind_sweep(crane, speeds, torque, payload_mass, direction, **scenario_options)
+    lifted = np.nonzero(ratios <= 0.0)[0]
+    if lifted.size == 0:
+        return None
+    high = float(speeds[lifted[0]])
+    low = high - step
 
     def ratio(v: float) -> float:
-        sc = envelope_scenario(v, torque, payload_mass, direction, **scenario_options)  # type: ignore[arg-type]
-        return float(min_wheel_load_ratio(simulate_batch([sc], crane))[0])
+        return float(wind_sweep(crane, [v], torque, payload_mass, direction, **scenario_options)[0])
 
-    if ratio(highest) > 0.0:
-        return None
-    low, high = 0.0, highest
     while high - low > tolerance:
         mid = 0.5 * (low + high)
         if ratio(mid) > 0.0:

@@ -1,0 +1,43 @@
+"""The paper's kind of operation: drive torque and mean wind ramped up together from rest.
+
+SI units: m/s, N*m, kg, rad, s.
+"""
+
+from __future__ import annotations
+
+from cranesense.spec import Scenario, parse_scenario
+
+
+def ramp_scenario(
+    wind_speed: float,
+    torque: float,
+    payload_mass: float,
+    direction: float = 0.0,
+    duration: float = 10.0,
+    turbulence: str = "paper",
+    intensity: float = 0.1,
+    seed: int = 0,
+    ramp: float = 3.0,
+    rope_length: float = 12.0,
+    output_rate: float = 50.0,
+) -> Scenario:
+    """Trolley from rest, torque 0 -> ``torque`` and mean wind 0.34 x -> ``wind_speed`` in
+    ``ramp`` seconds, then held (paper section 4: 0 -> 11,000 N*m, 9.2 -> 27 m/s)."""
+    ramp = min(ramp, duration)
+    return parse_scenario(
+        {
+            "name": f"ramp-{wind_speed:g}-{torque:g}-{payload_mass:g}",
+            "duration": duration,
+            "output_rate": output_rate,
+            "seed": seed,
+            "payload": {"mass": payload_mass, "rope_length": rope_length},
+            "trolley": {"torque": [[0.0, 0.0], [ramp, torque]]},
+            "wind": {
+                "mean_speed": [[0.0, 0.34 * wind_speed], [ramp, wind_speed]],
+                "direction": direction,
+                "turbulence": turbulence,
+                "intensity": intensity,
+            },
+        },
+        source="ramp scenario",
+    )
