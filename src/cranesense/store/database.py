@@ -1,0 +1,364 @@
+"""The embedded database: SQLite in WAL mode, written in batches off the hot path.
+
+Three tables: ``samples`` (accepted sensor samples), ``verdicts`` and ``events`` (rejections
+summarised, stale data, drift, retraining, model swaps). The value columns are named by the
+caller, so this module knows nothing about cranes; times are seconds since the Unix epoch.
+
+Writes are queued and committed by one writer thread every ``commit_interval`` seconds (or
+``batch_size`` rows). A row counts as committed (:attr:`SQLiteStore.committed`) only after its
+transaction has committed, and with ``synchronous=FULL`` a committed transaction survives a
+crash of the process or the machine. What a crash can lose is therefore bounded by what was
+queued but not yet committed: at most ``commit_interval`` seconds of data, never a row the
+store has reported as committed.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import re
+import sqlite3
+import threading
+import time
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+SCHEMA_VERSION = 2
+_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+
+
+class StoreError(RuntimeError):
+    """The database cannot be opened or written; the message names the file."""
+
+
+@dataclass(frozen=True)
+class SampleRow:
+    source: int
+    sequence: int
+    sensor_time: float
+    received_time: float
+    values: Mapping[str, float]
+
+
+@dataclass(frozen=True)
+class VerdictRow:
+    source: int
+    time: float
+    verdict: str
+    criteria: Sequence[str] = ()
+    model_version: int = 0
+    values: Mapping[str, float] = field(default_factory=dict)
+    reasons: Sequence[str] = ()
+
+
+@dataclass(frozen=True)
+class EventRow:
+    time: float
+    source: int | None
+    kind: str
+    detail: Mapping[str, Any] = field(default_factory=dict)
+
+
+def _migrations(sample_columns: Sequence[str], verdict_columns: Sequence[str]) -> list[list[str]]:
+    """Schema steps; step ``i`` takes the database from version ``i`` to ``i + 1``."""
+    samples = ", ".join(f'"{c}" REAL' for c in sample_columns)
+    verdicts = ", ".join(f'"{c}" REAL' for c in verdict_columns)
+    return [
+        [
+            "CREATE TABLE samples (source INTEGER NOT NULL, sequence INTEGER NOT NULL, "
+            f"sensor_time REAL NOT NULL, received_time REAL NOT NULL{', ' if samples else ''}"
+            f"{samples})",
+            "CREATE INDEX samples_source_time ON samples (source, sensor_time)",
+            "CREATE TABLE verdicts (source INTEGER NOT NULL, time REAL NOT NULL, "
+            "verdict TEXT NOT NULL, criteria TEXT NOT NULL, model_version INTEGER NOT NULL"
+            f"{', ' if verdicts else ''}{verdicts})",
+            "CREATE INDEX verdicts_source_time ON verdicts (source, time)",
+            "CREATE TABLE events (time REAL NOT NULL, source INTEGER, kind TEXT NOT NULL, "
+            "detail TEXT NOT NULL)",
+        ],
+        # version 2: the verdict's reasons in words
+        ["ALTER TABLE verdicts ADD COLUMN reasons TEXT NOT NULL DEFAULT '[]'"],
+    ]
+
+
+class SQLiteStore:
+    """Samples, verdicts and events in one SQLite file (WAL).
+
+    Parameters
+    ----------
+    path
+        Database file; created with the current schema if missing, migrated if older.
+    sample_columns, verdict_columns
+        Names of the value columns. Columns missing from an existing file are added.
+    commit_interval
+        Longest time a queued row waits for its commit [s].
+    batch_size
+        Rows that trigger a commit before the interval is up.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        sample_columns: Sequence[str] = (),
+        verdict_columns: Sequence[str] = (),
+        commit_interval: float = 0.05,
+        batch_size: int = 2000,
+    ) -> None:
+        for name in (*sample_columns, *verdict_columns):
+            if not _NAME.match(name):
+                raise ValueError(f"invalid column name {name!r}")
+        self.path = Path(path)
+        self.sample_columns = tuple(sample_columns)
+        self.verdict_columns = tuple(verdict_columns)
+        self.commit_interval = commit_interval
+        self.batch_size = batch_size
+        self._queue: queue.Queue[Any] = queue.Queue()
+        self._lock = threading.Lock()
+        self._committed = {"samples": 0, "verdicts": 0, "events": 0}
+        self._error: BaseException | None = None
+        self._db = self._open(self.path)
+        self._closed = False
+        self._writer = threading.Thread(target=self._run, name="store-writer", daemon=True)
+        self._writer.start()
+
+    # -- opening and migrating ------------------------------------------------------------
+
+    def _open(self, path: Path) -> sqlite3.Connection:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            db = sqlite3.connect(path, check_same_thread=False, isolation_level=None)
+            db.execute("PRAGMA journal_mode=WAL")
+            db.execute("PRAGMA synchronous=FULL")
+            version = db.execute("PRAGMA user_version").fetchone()[0]
+            steps = _migrations(self.sample_columns, self.verdict_columns)
+            if version > len(steps):
+                raise StoreError(
+                    f"{path}: schema version {version} is newer than this cranesense ({len(steps)})"
+                )
+            for v in range(version, len(steps)):
+                db.execute("BEGIN")
+                for sql in steps[v]:
+                    db.execute(sql)
+                db.execute(f"PRAGMA user_version = {v + 1}")
+                db.execute("COMMIT")
+            self._add_missing_columns(db, "samples", self.sample_columns)
+            self._add_missing_columns(db, "verdicts", self.verdict_columns)
+        except sqlite3.DatabaseError as exc:
+            raise StoreError(f"{path}: not a usable cranesense database ({exc})") from None
+        return db
+
+    @staticmethod
+    def _add_missing_columns(db: sqlite3.Connection, table: str, columns: Sequence[str]) -> None:
+        have = {row[1] for row in db.execute(f"PRAGMA table_info({table})")}
+        for name in columns:
+            if name not in have:
+                db.execute(f'ALTER TABLE {table} ADD COLUMN "{name}" REAL')
+
+    # -- writing --------------------------------------------------------------------------
+
+    def add_samples(self, rows: Iterable[SampleRow]) -> None:
+        """Queue accepted samples for the next commit."""
+        self._put(("samples", list(rows)))
+
+    def add_verdicts(self, rows: Iterable[VerdictRow]) -> None:
+        self._put(("verdicts", list(rows)))
+
+    def add_event(self, row: EventRow) -> None:
+        self._put(("events", [row]))
+
+    def _put(self, item: tuple[str, list[Any]]) -> None:
+        if self._error is not None:
+            raise StoreError(f"{self.path}: the writer failed: {self._error}")
+        if self._closed:
+            raise StoreError(f"{self.path}: the store is closed")
+        self._queue.put(item)
+
+    @property
+    def committed(self) -> dict[str, int]:
+        """Rows committed to disk so far in this session, per table."""
+        with self._lock:
+            return dict(self._committed)
+
+    @property
+    def pending(self) -> int:
+        """Batches queued and not yet committed."""
+        return self._queue.qsize()
+
+    def flush(self, timeout: float = 10.0) -> None:
+        """Block until everything queued before this call is committed."""
+        done = threading.Event()
+        self._put(("flush", [done]))
+        if not done.wait(timeout):
+            raise StoreError(f"{self.path}: flush did not finish in {timeout} s")
+        if self._error is not None:
+            raise StoreError(f"{self.path}: the writer failed: {self._error}")
+
+    def close(self) -> None:
+        """Commit what is queued and close the file."""
+        if self._closed:
+            return
+        self.flush()
+        self._closed = True
+        self._queue.put(None)
+        self._writer.join()
+        self._db.close()
+
+    def __enter__(self) -> SQLiteStore:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _run(self) -> None:
+        stop = False
+        while not stop:
+            batch: dict[str, list[Any]] = {"samples": [], "verdicts": [], "events": []}
+            flushes: list[threading.Event] = []
+            deadline = time.monotonic() + self.commit_interval
+            n = 0
+            while n < self.batch_size:
+                try:
+                    item = self._queue.get(timeout=max(0.0, deadline - time.monotonic()))
+                except queue.Empty:
+                    break
+                if item is None:
+                    stop = True
+                    break
+                kind, rows = item
+                if kind == "flush":
+                    flushes += rows
+                    break
+                batch[kind] += rows
+                n += len(rows)
+            if n:
+                try:
+                    self._commit(batch)
+                except BaseException as exc:  # keep the error for the producers
+                    self._error = exc
+            for event in flushes:
+                event.set()
+
+    def _commit(self, batch: dict[str, list[Any]]) -> None:
+        db = self._db
+        db.execute("BEGIN")
+        try:
+            if batch["samples"]:
+                cols = self.sample_columns
+                names = ", ".join(
+                    [
+                        "source",
+                        "sequence",
+                        "sensor_time",
+                        "received_time",
+                        *(f'"{c}"' for c in cols),
+                    ]
+                )
+                marks = ", ".join("?" * (4 + len(cols)))
+                db.executemany(
+                    f"INSERT INTO samples ({names}) VALUES ({marks})",
+                    [
+                        (
+                            r.source,
+                            r.sequence,
+                            r.sensor_time,
+                            r.received_time,
+                            *(r.values.get(c) for c in cols),
+                        )
+                        for r in batch["samples"]
+                    ],
+                )
+            if batch["verdicts"]:
+                cols = self.verdict_columns
+                names = ", ".join(
+                    [
+                        "source",
+                        "time",
+                        "verdict",
+                        "criteria",
+                        "model_version",
+                        "reasons",
+                        *(f'"{c}"' for c in cols),
+                    ]
+                )
+                marks = ", ".join("?" * (6 + len(cols)))
+                db.executemany(
+                    f"INSERT INTO verdicts ({names}) VALUES ({marks})",
+                    [
+                        (
+                            r.source,
+                            r.time,
+                            r.verdict,
+                            ",".join(r.criteria),
+                            r.model_version,
+                            json.dumps(list(r.reasons)),
+                            *(r.values.get(c) for c in cols),
+                        )
+                        for r in batch["verdicts"]
+                    ],
+                )
+            if batch["events"]:
+                db.executemany(
+                    "INSERT INTO events (time, source, kind, detail) VALUES (?, ?, ?, ?)",
+                    [(r.time, r.source, r.kind, json.dumps(r.detail)) for r in batch["events"]],
+                )
+            db.execute("COMMIT")
+        except BaseException:
+            db.execute("ROLLBACK")
+            raise
+        with self._lock:
+            for kind in self._committed:
+                self._committed[kind] += len(batch[kind])
+
+    # -- reading --------------------------------------------------------------------------
+
+    def count(self, table: str, source: int | None = None) -> int:
+        """Rows on disk in ``samples``, ``verdicts`` or ``events`` (all sessions)."""
+        if table not in self._committed:
+            raise ValueError(f"no table {table!r}")
+        reader = sqlite3.connect(self.path)
+        try:
+            if source is None:
+                return reader.execute(f"SELECT COUNT(*) FROM {table}").fetchone()[0]
+            return reader.execute(
+                f"SELECT COUNT(*) FROM {table} WHERE source = ?", (source,)
+            ).fetchone()[0]
+        finally:
+            reader.close()
+
+    def samples(
+        self, source: int, start: float = float("-inf"), end: float = float("inf")
+    ) -> list[dict[str, Any]]:
+        """Samples of one source between two sensor times, oldest first."""
+        return self._select("samples", "sensor_time", source, start, end)
+
+    def verdicts(
+        self, source: int, start: float = float("-inf"), end: float = float("inf")
+    ) -> list[dict[str, Any]]:
+        return self._select("verdicts", "time", source, start, end)
+
+    def events(self, kind: str | None = None) -> list[dict[str, Any]]:
+        reader = sqlite3.connect(self.path)
+        reader.row_factory = sqlite3.Row
+        try:
+            sql = "SELECT * FROM events" + (" WHERE kind = ?" if kind else "") + " ORDER BY time"
+            rows = reader.execute(sql, (kind,) if kind else ()).fetchall()
+        finally:
+            reader.close()
+        return [dict(r) | {"detail": json.loads(r["detail"])} for r in rows]
+
+    def _select(
+        self, table: str, column: str, source: int, start: float, end: float
+    ) -> list[dict[str, Any]]:
+        reader = sqlite3.connect(self.path)
+        reader.row_factory = sqlite3.Row
+        try:
+            rows = reader.execute(
+                f"SELECT * FROM {table} WHERE source = ? AND {column} BETWEEN ? AND ? "
+                f"ORDER BY {column}",
+                (source, max(start, -1e300), min(end, 1e300)),
+            ).fetchall()
+        finally:
+            reader.close()
+        return [dict(r) for r in rows]

@@ -1,0 +1,1 @@
+"""The real-time service: the UDP protocol, per-crane sessions, the sensor emulator."""

@@ -1,0 +1,271 @@
+"""The cranesense UDP datagram format, version 1 (specified in docs/protocol.md).
+
+Little-endian. Every datagram is ``header | payload | CRC32 [| HMAC-SHA256 tag]`` and at most
+:data:`MAX_DATAGRAM` bytes. :func:`decode` never raises on bad bytes: it returns a
+:class:`Rejected` with a reason from :class:`Reason`. Channel values are SI (m, s, N, N*m, rad,
+m/s, kg).
+"""
+
+from __future__ import annotations
+
+import enum
+import hashlib
+import hmac
+import math
+import struct
+import zlib
+from dataclasses import dataclass, field
+
+MAGIC = b"CRSN"
+VERSION = 1
+MAX_DATAGRAM = 1472
+"""Largest datagram: an Ethernet MTU of 1500 less the IPv4 and UDP headers."""
+TAG_SIZE = 32
+
+_HEADER = struct.Struct("<4sBBHIIqH")
+"""magic, version, message type, flags, crane id, sequence, timestamp [us], payload length."""
+HEADER_SIZE = _HEADER.size
+_CRC = struct.Struct("<I")
+FLAG_HMAC = 0x0001
+
+
+class MessageType(enum.IntEnum):
+    SAMPLE = 1
+    VERDICT = 2
+
+
+@dataclass(frozen=True)
+class Channel:
+    """One measured channel: its id (bit in the channel mask), unit and valid range."""
+
+    id: int
+    name: str
+    unit: str
+    low: float
+    high: float
+
+
+CHANNELS: tuple[Channel, ...] = (
+    Channel(0, "wind_speed", "m/s", -80.0, 120.0),
+    Channel(1, "wind_direction", "rad", -7.0, 7.0),
+    Channel(2, "payload_mass", "kg", 0.0, 5.0e5),
+    Channel(3, "trolley_torque", "N*m", -1.0e6, 1.0e6),
+    Channel(4, "gantry_torque", "N*m", -1.0e6, 1.0e6),
+    Channel(5, "hoist_torque", "N*m", -1.0e6, 1.0e6),
+    Channel(6, "hoist_speed", "m/s", -10.0, 10.0),
+    Channel(7, "trolley_speed", "m/s", -20.0, 20.0),
+    Channel(8, "gantry_speed", "m/s", -20.0, 20.0),
+    Channel(9, "theta", "rad", -1.6, 1.6),
+    Channel(10, "phi", "rad", -1.6, 1.6),
+    Channel(11, "rope_length", "m", 0.0, 500.0),
+    Channel(12, "rope_tension", "N", -1.0e4, 1.0e7),
+    Channel(13, "lateral_offset", "m", -0.5, 0.5),
+    Channel(14, "rail_gap_FL", "m", -0.1, 0.5),
+    Channel(15, "rail_gap_FR", "m", -0.1, 0.5),
+    Channel(16, "rail_gap_RL", "m", -0.1, 0.5),
+    Channel(17, "rail_gap_RR", "m", -0.1, 0.5),
+    Channel(18, "trolley_x", "m", -1.0e4, 1.0e4),
+    Channel(19, "gantry_y", "m", -1.0e5, 1.0e5),
+)
+CHANNEL_BY_NAME = {c.name: c for c in CHANNELS}
+
+
+class Verdict(enum.IntEnum):
+    """Verdict codes on the wire (same names as :class:`cranesense.safety.Verdict`)."""
+
+    SAFE = 0
+    WARNING = 1
+    DANGER = 2
+    UNKNOWN = 3
+
+
+CRITERIA: tuple[str, ...] = (
+    "wheel_load_warning",
+    "wheel_load_alarm",
+    "lift_off",
+    "lateral_offset",
+    "vertical_lift",
+    "invalid_data",
+    "stale",
+    "model_failed",
+)
+"""Criteria that can fire, in bit order of the verdict's criteria mask."""
+
+VERDICT_FIELDS: tuple[str, ...] = (
+    "wheel_load_FL",
+    "wheel_load_FR",
+    "wheel_load_RL",
+    "wheel_load_RR",
+    "lateral_offset",
+    "vertical_lift",
+    "data_age",
+)
+_VERDICT_HEAD = struct.Struct("<BBHI")
+"""verdict, reserved, model version, criteria mask."""
+
+
+class Reason(enum.StrEnum):
+    """Why a datagram was rejected (counted by the service under these names)."""
+
+    TOO_SHORT = "too_short"
+    TOO_LONG = "too_long"
+    BAD_MAGIC = "bad_magic"
+    BAD_VERSION = "bad_version"
+    BAD_TYPE = "bad_type"
+    BAD_LENGTH = "bad_length"
+    BAD_CRC = "bad_crc"
+    MISSING_HMAC = "missing_hmac"
+    BAD_HMAC = "bad_hmac"
+    UNKNOWN_CHANNEL = "unknown_channel"
+    NON_FINITE = "non_finite"
+    OUT_OF_RANGE = "out_of_range"
+
+
+@dataclass(frozen=True)
+class Sample:
+    """A sensor sample: channel name -> value (only the channels sent)."""
+
+    crane_id: int
+    sequence: int
+    timestamp: float  # s since the Unix epoch, sender's clock
+    values: dict[str, float]
+
+
+@dataclass(frozen=True)
+class VerdictMessage:
+    """A verdict for one crane with its indicators and the criteria that fired."""
+
+    crane_id: int
+    sequence: int
+    timestamp: float
+    verdict: Verdict
+    criteria: tuple[str, ...] = ()
+    model_version: int = 0
+    indicators: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Rejected:
+    reason: Reason
+    detail: str = ""
+
+
+Message = Sample | VerdictMessage
+
+
+def _frame(
+    msg_type: int, crane_id: int, sequence: int, timestamp: float, payload: bytes, key: bytes | None
+) -> bytes:
+    flags = FLAG_HMAC if key else 0
+    head = _HEADER.pack(
+        MAGIC,
+        VERSION,
+        msg_type,
+        flags,
+        crane_id & 0xFFFFFFFF,
+        sequence & 0xFFFFFFFF,
+        round(timestamp * 1e6),
+        len(payload),
+    )
+    body = head + payload
+    body += _CRC.pack(zlib.crc32(body))
+    if key:
+        body += hmac.new(key, body, hashlib.sha256).digest()
+    if len(body) > MAX_DATAGRAM:
+        raise ValueError(f"datagram of {len(body)} bytes exceeds {MAX_DATAGRAM}")
+    return body
+
+
+def encode_sample(sample: Sample, key: bytes | None = None) -> bytes:
+    """Frame a sensor sample; channels not in :data:`CHANNELS` raise ``KeyError``."""
+    mask = 0
+    ordered = sorted((CHANNEL_BY_NAME[name].id, value) for name, value in sample.values.items())
+    for cid, _ in ordered:
+        mask |= 1 << cid
+    payload = struct.pack(f"<I{len(ordered)}f", mask, *(v for _, v in ordered))
+    return _frame(
+        MessageType.SAMPLE, sample.crane_id, sample.sequence, sample.timestamp, payload, key
+    )
+
+
+def encode_verdict(msg: VerdictMessage, key: bytes | None = None) -> bytes:
+    """Frame a verdict message."""
+    mask = 0
+    for name in msg.criteria:
+        mask |= 1 << CRITERIA.index(name)
+    values = [float(msg.indicators.get(name, math.nan)) for name in VERDICT_FIELDS]
+    payload = _VERDICT_HEAD.pack(int(msg.verdict), 0, msg.model_version & 0xFFFF, mask)
+    payload += struct.pack(f"<{len(values)}f", *values)
+    return _frame(MessageType.VERDICT, msg.crane_id, msg.sequence, msg.timestamp, payload, key)
+
+
+def decode(data: bytes, key: bytes | None = None) -> Message | Rejected:
+    """Parse and check one datagram; with ``key`` an HMAC tag is required and verified."""
+    if len(data) > MAX_DATAGRAM:
+        return Rejected(Reason.TOO_LONG, f"{len(data)} bytes")
+    if len(data) < HEADER_SIZE + _CRC.size:
+        return Rejected(Reason.TOO_SHORT, f"{len(data)} bytes")
+    magic, version, msg_type, flags, crane_id, seq, stamp, length = _HEADER.unpack_from(data)
+    if magic != MAGIC:
+        return Rejected(Reason.BAD_MAGIC)
+    if version != VERSION:
+        return Rejected(Reason.BAD_VERSION, f"version {version}")
+    tagged = bool(flags & FLAG_HMAC)
+    end = HEADER_SIZE + length
+    expected = end + _CRC.size + (TAG_SIZE if tagged else 0)
+    if len(data) != expected:
+        return Rejected(Reason.BAD_LENGTH, f"{len(data)} bytes, header says {expected}")
+    (crc,) = _CRC.unpack_from(data, end)
+    if crc != zlib.crc32(data[:end]):
+        return Rejected(Reason.BAD_CRC)
+    if key:
+        if not tagged:
+            return Rejected(Reason.MISSING_HMAC)
+        tag = hmac.new(key, data[: end + _CRC.size], hashlib.sha256).digest()
+        if not hmac.compare_digest(tag, data[end + _CRC.size :]):
+            return Rejected(Reason.BAD_HMAC)
+    payload = data[HEADER_SIZE:end]
+    timestamp = stamp / 1e6
+    if msg_type == MessageType.SAMPLE:
+        return _decode_sample(payload, crane_id, seq, timestamp)
+    if msg_type == MessageType.VERDICT:
+        return _decode_verdict(payload, crane_id, seq, timestamp)
+    return Rejected(Reason.BAD_TYPE, f"type {msg_type}")
+
+
+def _decode_sample(payload: bytes, crane_id: int, seq: int, timestamp: float) -> Sample | Rejected:
+    if len(payload) < 4:
+        return Rejected(Reason.BAD_LENGTH, "no channel mask")
+    (mask,) = struct.unpack_from("<I", payload)
+    ids = [i for i in range(32) if mask >> i & 1]
+    if any(i >= len(CHANNELS) for i in ids):
+        return Rejected(Reason.UNKNOWN_CHANNEL, f"mask {mask:#x}")
+    if len(payload) != 4 + 4 * len(ids):
+        return Rejected(Reason.BAD_LENGTH, f"{len(ids)} channels in {len(payload)} bytes")
+    raw = struct.unpack_from(f"<{len(ids)}f", payload, 4)
+    values: dict[str, float] = {}
+    for cid, value in zip(ids, raw, strict=True):
+        ch = CHANNELS[cid]
+        if not math.isfinite(value):
+            return Rejected(Reason.NON_FINITE, ch.name)
+        if not ch.low <= value <= ch.high:
+            return Rejected(Reason.OUT_OF_RANGE, f"{ch.name} = {value:g} {ch.unit}")
+        values[ch.name] = value
+    return Sample(crane_id, seq, timestamp, values)
+
+
+def _decode_verdict(
+    payload: bytes, crane_id: int, seq: int, timestamp: float
+) -> VerdictMessage | Rejected:
+    n = len(VERDICT_FIELDS)
+    if len(payload) != _VERDICT_HEAD.size + 4 * n:
+        return Rejected(Reason.BAD_LENGTH, f"verdict payload of {len(payload)} bytes")
+    code, _, version, mask = _VERDICT_HEAD.unpack_from(payload)
+    if code not in Verdict._value2member_map_:
+        return Rejected(Reason.OUT_OF_RANGE, f"verdict code {code}")
+    if mask >> len(CRITERIA):
+        return Rejected(Reason.OUT_OF_RANGE, f"criteria mask {mask:#x}")
+    values = struct.unpack_from(f"<{n}f", payload, _VERDICT_HEAD.size)
+    criteria = tuple(name for i, name in enumerate(CRITERIA) if mask >> i & 1)
+    indicators = {name: v for name, v in zip(VERDICT_FIELDS, values, strict=True)}
+    return VerdictMessage(crane_id, seq, timestamp, Verdict(code), criteria, version, indicators)

@@ -1,0 +1,144 @@
+"""The SQLite store: round trips, WAL, migration, and what survives kill -9."""
+
+from __future__ import annotations
+
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+
+from cranesense.store.database import (
+    SCHEMA_VERSION,
+    EventRow,
+    SampleRow,
+    SQLiteStore,
+    StoreError,
+    VerdictRow,
+)
+
+COLS = ("wind_speed", "theta")
+
+
+def test_round_trip_and_wal(tmp_path):
+    path = tmp_path / "c.db"
+    with SQLiteStore(path, COLS, ("wheel_load_FL",)) as store:
+        store.add_samples(
+            SampleRow(7, i, 100.0 + i, 100.5 + i, {"wind_speed": i * 1.5}) for i in range(5)
+        )
+        store.add_verdicts(
+            [
+                VerdictRow(
+                    7,
+                    101.0,
+                    "DANGER",
+                    ("lift_off",),
+                    3,
+                    {"wheel_load_FL": 0.0},
+                    ("RR wheel lifted",),
+                )
+            ]
+        )
+        store.add_event(EventRow(102.0, 7, "stale", {"age": 0.5}))
+        store.flush()
+        assert store.committed == {"samples": 5, "verdicts": 1, "events": 1}
+        rows = store.samples(7, 101.0, 103.0)
+        assert [r["sequence"] for r in rows] == [1, 2, 3]
+        assert rows[0]["wind_speed"] == 1.5 and rows[0]["theta"] is None
+        v = store.verdicts(7)[0]
+        assert (
+            v["verdict"] == "DANGER" and v["criteria"] == "lift_off" and v["wheel_load_FL"] == 0.0
+        )
+        assert store.events("stale")[0]["detail"] == {"age": 0.5}
+        assert store.samples(8) == []
+    db = sqlite3.connect(path)
+    assert db.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+    assert db.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION
+
+
+def test_migrates_a_version_1_file_and_adds_columns(tmp_path):
+    path = tmp_path / "old.db"
+    db = sqlite3.connect(path)
+    db.execute(
+        "CREATE TABLE samples (source INTEGER NOT NULL, sequence INTEGER NOT NULL, "
+        "sensor_time REAL NOT NULL, received_time REAL NOT NULL, wind_speed REAL)"
+    )
+    db.execute(
+        "CREATE TABLE verdicts (source INTEGER NOT NULL, time REAL NOT NULL, "
+        "verdict TEXT NOT NULL, criteria TEXT NOT NULL, model_version INTEGER NOT NULL)"
+    )
+    db.execute(
+        "CREATE TABLE events (time REAL NOT NULL, source INTEGER, kind TEXT NOT NULL, "
+        "detail TEXT NOT NULL)"
+    )
+    db.execute("INSERT INTO verdicts VALUES (1, 5.0, 'SAFE', '', 0)")
+    db.execute("PRAGMA user_version = 1")
+    db.commit()
+    db.close()
+    with SQLiteStore(path, COLS) as store:
+        store.add_samples([SampleRow(1, 0, 1.0, 1.0, {"theta": 0.1})])
+        store.flush()
+        old = store.verdicts(1)[0]
+        assert old["reasons"] == "[]"  # the new column, filled for old rows
+        assert store.samples(1)[0]["theta"] == pytest.approx(0.1)
+
+
+def test_refuses_a_newer_schema_and_garbage(tmp_path):
+    newer = tmp_path / "new.db"
+    db = sqlite3.connect(newer)
+    db.execute(f"PRAGMA user_version = {SCHEMA_VERSION + 5}")
+    db.close()
+    with pytest.raises(StoreError, match="newer"):
+        SQLiteStore(newer)
+    junk = tmp_path / "junk.db"
+    junk.write_bytes(b"this is not sqlite" * 100)
+    with pytest.raises(StoreError, match=r"junk\.db"):
+        SQLiteStore(junk)
+
+
+def test_invalid_column_names_are_refused(tmp_path):
+    with pytest.raises(ValueError, match="column"):
+        SQLiteStore(tmp_path / "x.db", ("ok", "bad name; DROP TABLE samples"))
+
+
+WRITER = textwrap.dedent(
+    """
+    import sys, time
+    from cranesense.store.database import SQLiteStore, SampleRow
+    store = SQLiteStore(sys.argv[1], ("wind_speed",), commit_interval=0.02)
+    i = 0
+    while True:
+        store.add_samples(SampleRow(1, i + k, float(i + k), 0.0, {"wind_speed": 1.0})
+                          for k in range(50))
+        i += 50
+        print(store.committed["samples"], flush=True)
+        time.sleep(0.002)
+    """
+)
+
+
+def test_kill_minus_9_loses_nothing_counted_as_committed(tmp_path):
+    path = tmp_path / "crash.db"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", WRITER, str(path)], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        last = 0
+        deadline = time.monotonic() + 30
+        while last < 5000 and time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            if line:
+                last = int(line)
+        assert last >= 5000, "the writer did not get going"
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    with SQLiteStore(path, ("wind_speed",)) as store:
+        on_disk = store.count("samples")
+    assert on_disk >= last
