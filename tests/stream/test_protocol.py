@@ -130,3 +130,13 @@ def test_bit_flips_of_valid_datagrams_are_rejected_or_exact(data):
     out = p.decode(bytes(flipped), KEY)
     # with the tag checked, no single flipped bit gets through
     assert isinstance(out, p.Rejected)
+
+
+def test_documented_example_bytes():
+    """docs/protocol.md shows these exact bytes; the doc and the code must not drift."""
+    data = p.encode_sample(
+        p.Sample(crane_id=3, sequence=17, timestamp=1_765_000_000.25, values={"wind_speed": 12.5})
+    )
+    assert data.hex() == (
+        "4352534e0101000003000000110000009020" "0b1642450600080001000000" "00004841ef5912a8"
+    )

@@ -46,10 +46,15 @@ def payload_mass(crane: CraneSpec, scenario: Scenario) -> float:
 
 def nominal_wheel_loads(crane: CraneSpec, scenario: Scenario) -> dict[str, float]:
     """Static wheel loads at rest on level rails, no wind, the scenario's load hanging [N]."""
+    return nominal_wheel_loads_for(crane, payload_mass(crane, scenario))
+
+
+def nominal_wheel_loads_for(crane: CraneSpec, hoisted_mass: float) -> dict[str, float]:
+    """Static wheel loads at rest on level rails, no wind, ``hoisted_mass`` on the rope [N]."""
     tr = crane.trolley
     x, y = wheel_offsets(tr.wheelbase, tr.rail_gauge, tr.cm_offset_x, tr.cm_offset_y)
     g = crane.environment.gravity
-    hung = payload_mass(crane, scenario) * g
+    hung = hoisted_mass * g
     loads, _ = static_wheel_loads(
         crane.wheels.stiffness,
         x,

@@ -1,0 +1,167 @@
+"""The sensor emulator: plays a run's channels as a real UDP stream, with faults.
+
+Channels are resampled to the emulator's rate from the run's time base. Faults (all seeded):
+``drop`` (fraction of datagrams lost), ``duplicate``, ``reorder`` (swap with the next),
+``corrupt`` (flip one byte), ``nan`` (one channel NaN), ``stop-after`` (seconds, then silence).
+Times in s.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from cranesense.stream import protocol as proto
+
+
+@dataclass(frozen=True)
+class Faults:
+    drop: float = 0.0
+    duplicate: float = 0.0
+    reorder: float = 0.0
+    corrupt: float = 0.0
+    nan: float = 0.0
+    stop_after: float | None = None
+
+    @classmethod
+    def parse(cls, items: Sequence[str]) -> Faults:
+        """From ``name=value`` items, e.g. ``["drop=0.01", "stop-after=5"]``."""
+        known = {f.name.replace("_", "-"): f.name for f in fields(cls)}
+        values: dict[str, float] = {}
+        for item in items:
+            name, sep, raw = item.partition("=")
+            if not sep or name not in known:
+                raise ValueError(
+                    f"--fault {item!r}: expected one of {', '.join(sorted(known))} as name=value"
+                )
+            try:
+                value = float(raw)
+            except ValueError:
+                raise ValueError(f"--fault {item!r}: {raw!r} is not a number") from None
+            if name != "stop-after" and not 0.0 <= value <= 1.0:
+                raise ValueError(f"--fault {item!r}: a fraction must be within 0..1")
+            if name == "stop-after" and value < 0:
+                raise ValueError(f"--fault {item!r}: a time must not be negative")
+            values[known[name]] = value
+        return cls(**values)
+
+
+class Emulator:
+    """Datagrams of one or more cranes replaying the same channels.
+
+    Parameters
+    ----------
+    channels
+        Column name -> samples, with a ``time`` column [s]; names outside the protocol's
+        channel table are not sent.
+    rate
+        Datagrams per second per crane [Hz].
+    crane_ids
+        One stream per id, sequence numbers from 0.
+    key
+        HMAC key, or None.
+    faults
+        What goes wrong on the way.
+    seed
+        Seed of the fault draws.
+    """
+
+    def __init__(
+        self,
+        channels: Mapping[str, np.ndarray],
+        rate: float = 100.0,
+        crane_ids: Sequence[int] = (1,),
+        key: bytes | None = None,
+        faults: Faults | None = None,
+        seed: int = 0,
+    ) -> None:
+        if rate <= 0:
+            raise ValueError(f"rate must be positive, got {rate}")
+        t = np.asarray(channels["time"], dtype=float)
+        self.duration = float(t[-1] - t[0])
+        self.rate = rate
+        self.crane_ids = tuple(crane_ids)
+        self.key = key
+        self.faults = faults if faults is not None else Faults()
+        self.seed = seed
+        n = int(np.floor(self.duration * rate + 1e-9)) + 1
+        self.times = np.arange(n) / rate
+        self.names = [c.name for c in proto.CHANNELS if c.name in channels]
+        self._values = np.column_stack(
+            [
+                np.interp(self.times + t[0], t, np.asarray(channels[c], dtype=float))
+                for c in self.names
+            ]
+        )
+
+    @property
+    def n_samples(self) -> int:
+        """Samples per crane (before faults)."""
+        return self.times.size
+
+    def datagrams(self, start: float) -> Iterator[tuple[float, int, bytes]]:
+        """``(send time offset [s], crane id, datagram)`` in send order; ``start`` is the
+        Unix time of the first sample."""
+        rng = np.random.default_rng(self.seed)
+        f = self.faults
+        held: tuple[float, int, bytes] | None = None
+        for k, t in enumerate(self.times):
+            if f.stop_after is not None and t > f.stop_after:
+                break
+            for cid in self.crane_ids:
+                values = dict(zip(self.names, map(float, self._values[k]), strict=True))
+                if f.nan and rng.random() < f.nan:
+                    values[self.names[int(rng.integers(len(self.names)))]] = float("nan")
+                data = proto.encode_sample(proto.Sample(cid, k, start + t, values), self.key)
+                if f.corrupt and rng.random() < f.corrupt:
+                    i = int(rng.integers(len(data)))
+                    data = data[:i] + bytes([data[i] ^ 0xFF]) + data[i + 1 :]
+                if f.drop and rng.random() < f.drop:
+                    continue
+                item = (float(t), cid, data)
+                if held is not None:
+                    yield item
+                    yield held
+                    held = None
+                    continue
+                if f.reorder and rng.random() < f.reorder:
+                    held = item
+                    continue
+                yield item
+                if f.duplicate and rng.random() < f.duplicate:
+                    yield item
+        if held is not None:
+            yield held
+
+    async def play(self, target: tuple[str, int], speed: float | None = 1.0) -> int:
+        """Send everything to ``target``; returns the number of datagrams sent.
+
+        ``speed`` scales time (1 = real time, 20 = twenty times faster); None sends as fast
+        as the loop allows.
+        """
+        loop = asyncio.get_running_loop()
+        transport, _ = await loop.create_datagram_endpoint(
+            asyncio.DatagramProtocol, remote_addr=target
+        )
+        sent = 0
+        start_wall = time.time()
+        start = time.monotonic()
+        try:
+            for offset, _, data in self.datagrams(start_wall):
+                if speed is not None:
+                    delay = start + offset / speed - time.monotonic()
+                    if delay > 0:
+                        await asyncio.sleep(delay)
+                else:
+                    # asyncio reads one datagram per wake-up: give a receiver on this loop
+                    # its turn, or the socket buffer overflows
+                    await asyncio.sleep(0)
+                transport.sendto(data)
+                sent += 1
+        finally:
+            transport.close()
+        return sent

@@ -1,0 +1,438 @@
+"""The real-time service: UDP in, one session per crane, batched model steps, verdicts out.
+
+Per datagram: decode and check (:mod:`cranesense.stream.protocol`), admit its sequence number,
+store it, hold its values. A crane whose model step is due (its sensor time has advanced by a
+model period) joins the next batch; the batch runs on the next turn of the event loop, so the
+verdict follows the datagram by the processing time alone. A crane with no valid sample for
+``stale_periods`` sample periods is reported UNKNOWN, never SAFE, and so is one whose data or
+model failed. Times in s.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import math
+import socket
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from aiohttp import web
+from prometheus_client import CollectorRegistry, Gauge, Histogram, generate_latest
+from prometheus_client import Counter as PromCounter
+
+from cranesense.fusion import Estimator, NominalLoads
+from cranesense.safety import Verdict
+from cranesense.safety.batch import assess_batch
+from cranesense.spec import WHEELS, CraneSpec
+from cranesense.store.database import EventRow, SampleRow, SQLiteStore, VerdictRow
+from cranesense.stream import protocol as proto
+from cranesense.stream.session import Session
+
+Address = tuple[str, int]
+
+
+@dataclass(frozen=True)
+class ServiceConfig:
+    """How the service listens and judges.
+
+    Parameters
+    ----------
+    listen
+        UDP address for sensor datagrams (loopback unless told otherwise).
+    http
+        Address of the HTTP API, or None for none.
+    verdict_to
+        Where verdict datagrams go, or None.
+    key
+        Shared HMAC key; with one, untagged or badly tagged datagrams are rejected.
+    sample_rate
+        Expected sensor rate per crane [Hz], for the stale bound.
+    stale_periods
+        Sample periods without a valid sample after which a crane is UNKNOWN.
+    window
+        Reorder window in sequence numbers.
+    receive_buffer
+        Socket receive buffer [bytes]: absorbs bursts while a batch is judged.
+    """
+
+    listen: Address = ("127.0.0.1", 47800)
+    http: Address | None = ("127.0.0.1", 8080)
+    verdict_to: Address | None = None
+    key: bytes | None = None
+    sample_rate: float = 100.0
+    stale_periods: float = 3.0
+    window: int = 64
+    receive_buffer: int = 8 << 20
+
+    @property
+    def stale_after(self) -> float:
+        return self.stale_periods / self.sample_rate
+
+
+class _Metrics:
+    def __init__(self) -> None:
+        self.registry = CollectorRegistry()
+        r = self.registry
+        self.accepted = PromCounter("cranesense_datagrams_accepted", "Valid samples", registry=r)
+        self.rejected = PromCounter(
+            "cranesense_datagrams_rejected", "Rejected datagrams", ["reason"], registry=r
+        )
+        self.latency = Histogram(
+            "cranesense_verdict_latency_seconds",
+            "Receipt of a sample to its verdict",
+            buckets=(0.0005, 0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.5),
+            registry=r,
+        )
+        self.sessions = Gauge("cranesense_sessions", "Cranes with a session", registry=r)
+        self.swaps = PromCounter("cranesense_model_swaps", "Model replacements", registry=r)
+        self.verdicts = PromCounter(
+            "cranesense_verdicts", "Verdicts issued", ["verdict"], registry=r
+        )
+        self.committed = Gauge(
+            "cranesense_samples_committed", "Samples committed to the store", registry=r
+        )
+
+
+class CraneService(asyncio.DatagramProtocol):
+    """The service; ``await start()``, then ``await stop()`` (or run :func:`serve`)."""
+
+    def __init__(
+        self,
+        estimator: Estimator,
+        crane: CraneSpec,
+        store: SQLiteStore,
+        config: ServiceConfig | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.estimator = estimator
+        self.crane = crane
+        self.store = store
+        self.config = config if config is not None else ServiceConfig()
+        self.clock = clock
+        self.sessions: dict[int, Session] = {}
+        self.rejections: Counter[str] = Counter()
+        self.metrics = _Metrics()
+        self._nominal = NominalLoads(crane)
+        self._due: dict[int, float] = {}
+        self._scheduled = False
+        self._transport: asyncio.DatagramTransport | None = None
+        self._out: asyncio.DatagramTransport | None = None
+        self._http: web.AppRunner | None = None
+        self._watch: asyncio.Task | None = None
+        self._verdict_seq = 0
+        self._started = 0.0
+        self.listen_address: Address | None = None
+        self.http_address: Address | None = None
+        self.stopped = asyncio.Event()
+
+    # -- life cycle -----------------------------------------------------------------------
+
+    async def start(self) -> None:
+        loop = asyncio.get_running_loop()
+        self._started = self.clock()
+        self._transport, _ = await loop.create_datagram_endpoint(
+            lambda: self, local_addr=self.config.listen
+        )
+        self.listen_address = self._transport.get_extra_info("sockname")[:2]
+        _grow_receive_buffer(self._transport.get_extra_info("socket"), self.config.receive_buffer)
+        if self.config.verdict_to is not None:
+            self._out, _ = await loop.create_datagram_endpoint(
+                asyncio.DatagramProtocol, remote_addr=self.config.verdict_to
+            )
+        if self.config.http is not None:
+            self._http = web.AppRunner(self._app(), access_log=None)
+            await self._http.setup()
+            site = web.TCPSite(self._http, *self.config.http)
+            await site.start()
+            self.http_address = site._server.sockets[0].getsockname()[:2]  # type: ignore[union-attr]
+        self._watch = asyncio.create_task(self._watch_stale())
+        self.store.add_event(
+            EventRow(time.time(), None, "start", {"model": self.estimator.version})
+        )
+
+    async def stop(self) -> None:
+        """Stop receiving, judge what is pending, and flush the store."""
+        if self._transport is not None:
+            self._transport.close()
+        if self._watch is not None:
+            self._watch.cancel()
+        if self._due:
+            self._process()
+        if self._http is not None:
+            await self._http.cleanup()
+        if self._out is not None:
+            self._out.close()
+        self.store.add_event(EventRow(time.time(), None, "stop", {}))
+        await asyncio.to_thread(self.store.flush)
+        self.stopped.set()
+
+    def swap_estimator(self, estimator: Estimator) -> None:
+        """Put a new model in service; every crane's recurrent state restarts."""
+        old = self.estimator.version
+        self.estimator = estimator
+        self.metrics.swaps.inc()
+        self.store.add_event(
+            EventRow(time.time(), None, "model_swap", {"from": old, "to": estimator.version})
+        )
+
+    # -- receiving ------------------------------------------------------------------------
+
+    def datagram_received(self, data: bytes, addr: Address) -> None:
+        received = self.clock()
+        msg = proto.decode(data, self.config.key)
+        if isinstance(msg, proto.Rejected):
+            self._reject(msg.reason.value)
+            return
+        if not isinstance(msg, proto.Sample):
+            self._reject("unexpected_type")
+            return
+        session = self.sessions.get(msg.crane_id)
+        if session is None:
+            session = self.sessions[msg.crane_id] = Session(msg.crane_id, self.config.window)
+            self.metrics.sessions.set(len(self.sessions))
+        why = session.admit(msg.sequence)
+        if why is not None:
+            self._reject(why)
+            return
+        self.metrics.accepted.inc()
+        self.store.add_samples(
+            [SampleRow(msg.crane_id, msg.sequence, msg.timestamp, time.time(), msg.values)]
+        )
+        was_stale = session.stale
+        if not session.apply(msg.sequence, msg.timestamp, msg.values, received):
+            return
+        if was_stale:
+            self.store.add_event(EventRow(time.time(), msg.crane_id, "fresh", {}))
+        period = 1.0 / self.estimator.sample_rate
+        if msg.timestamp - session.last_step_time >= 0.5 * period:
+            session.last_step_time = msg.timestamp
+            self._due.setdefault(msg.crane_id, received)
+            if not self._scheduled:
+                self._scheduled = True
+                asyncio.get_running_loop().call_soon(self._process)
+
+    def _reject(self, reason: str) -> None:
+        self.rejections[reason] += 1
+        self.metrics.rejected.labels(reason).inc()
+
+    # -- judging --------------------------------------------------------------------------
+
+    def _process(self) -> None:
+        self._scheduled = False
+        due, self._due = self._due, {}
+        features = self.estimator.features
+        ready: list[int] = []
+        rows: list[list[float]] = []
+        for cid in due:
+            values = self.sessions[cid].values
+            missing = [f for f in features if f not in values]
+            if missing:
+                self._emit(
+                    cid,
+                    Verdict.UNKNOWN,
+                    ("invalid_data",),
+                    [f"channel {missing[0]} never received"],
+                    {},
+                    due[cid],
+                )
+                continue
+            ready.append(cid)
+            rows.append([values[f] for f in features])
+        if not ready:
+            return
+        try:
+            y = np.asarray(self.estimator.step(ready, np.asarray(rows, dtype=np.float32)))
+            failed = None if y.shape == (len(ready), len(self.estimator.outputs)) else "shape"
+        except Exception as exc:  # a failed model must give UNKNOWN, not stop the service
+            y, failed = None, f"{type(exc).__name__}: {exc}"
+        if failed is not None:
+            for cid in ready:
+                self._emit(
+                    cid,
+                    Verdict.UNKNOWN,
+                    ("model_failed",),
+                    [f"model failed ({failed})"],
+                    {},
+                    due[cid],
+                )
+            return
+        col = {name: k for k, name in enumerate(self.estimator.outputs)}
+        loads = y[:, [col[f"wheel_load_{w}"] for w in WHEELS]]
+        beam = self.crane.hoist.lifting_beam_mass
+        nominals = [self._nominal(self.sessions[c].values.get("payload_mass", beam)) for c in ready]
+        n0 = np.array([[n[w] for w in WHEELS] for n in nominals])
+        judged = assess_batch(
+            loads, y[:, col["lateral_offset"]], y[:, col["vertical_lift"]], n0, self.crane.safety
+        )
+        for i, cid in enumerate(ready):
+            verdict, criteria, reasons = judged[i]
+            if not np.all(np.isfinite(y[i])):
+                verdict, criteria = Verdict.UNKNOWN, ("model_failed",)
+                reasons = ["model failed (non-finite output)"]
+            out = dict(zip(self.estimator.outputs, map(float, y[i]), strict=True))
+            self._emit(cid, verdict, criteria, reasons, out, due[cid], nominals[i])
+
+    def _emit(
+        self,
+        cid: int,
+        verdict: Verdict,
+        criteria: tuple[str, ...],
+        reasons: list[str],
+        indicators: dict[str, float],
+        received: float,
+        nominal: dict[str, float] | None = None,
+    ) -> None:
+        now = self.clock()
+        session = self.sessions[cid]
+        age = max(0.0, now - session.received) if math.isfinite(session.received) else math.inf
+        session.verdict = {
+            "crane_id": cid,
+            "verdict": verdict.value,
+            "criteria": list(criteria),
+            "reasons": reasons,
+            "indicators": indicators,
+            "nominal_wheel_load": nominal or {},
+            "model_version": self.estimator.version,
+            "data_age": age,
+            "sensor_time": session.sensor_time,
+            "issued": time.time(),
+        }
+        self.metrics.verdicts.labels(verdict.value).inc()
+        if math.isfinite(received):
+            self.metrics.latency.observe(now - received)
+        self.store.add_verdicts(
+            [
+                VerdictRow(
+                    cid,
+                    time.time(),
+                    verdict.value,
+                    criteria,
+                    self.estimator.version,
+                    {**indicators, "data_age": age},
+                    reasons,
+                )
+            ]
+        )
+        if self._out is not None:
+            self._verdict_seq += 1
+            msg = proto.VerdictMessage(
+                cid,
+                self._verdict_seq,
+                time.time(),
+                proto.Verdict[verdict.value],
+                tuple(c for c in criteria if c in proto.CRITERIA),
+                self.estimator.version,
+                {**indicators, "data_age": age},
+            )
+            self._out.sendto(proto.encode_verdict(msg, self.config.key))
+
+    async def _watch_stale(self) -> None:
+        limit = self.config.stale_after
+        tick = min(0.01, limit / 3)
+        while True:
+            await asyncio.sleep(tick)
+            now = self.clock()
+            self.metrics.committed.set(self.store.committed["samples"])
+            for cid, session in self.sessions.items():
+                if not session.stale and session.age(now) > limit:
+                    session.stale = True
+                    self.estimator.forget(cid)
+                    age = session.age(now)
+                    self._emit(
+                        cid,
+                        Verdict.UNKNOWN,
+                        ("stale",),
+                        [f"no valid sample for {age:.3f} s (limit {limit:.3f} s)"],
+                        {},
+                        math.nan,
+                    )
+                    self.store.add_event(EventRow(time.time(), cid, "stale", {"age": age}))
+
+    # -- HTTP -----------------------------------------------------------------------------
+
+    def _app(self) -> web.Application:
+        app = web.Application()
+        app.router.add_get("/health", self._health)
+        app.router.add_get("/cranes", self._cranes)
+        app.router.add_get("/cranes/{crane_id}", self._crane)
+        app.router.add_get("/metrics", self._metrics)
+        return app
+
+    def _current(self, session: Session) -> dict:
+        v = (
+            dict(session.verdict)
+            if session.verdict
+            else {
+                "crane_id": session.crane_id,
+                "verdict": Verdict.UNKNOWN.value,
+                "criteria": [],
+                "reasons": ["no verdict yet"],
+                "indicators": {},
+                "model_version": self.estimator.version,
+            }
+        )
+        v["data_age"] = session.age(self.clock())
+        return v
+
+    async def _health(self, request: web.Request) -> web.Response:
+        return web.json_response(
+            {
+                "status": "ok",
+                "uptime": self.clock() - self._started,
+                "sessions": len(self.sessions),
+                "model_version": self.estimator.version,
+                "samples_committed": self.store.committed["samples"],
+            }
+        )
+
+    async def _cranes(self, request: web.Request) -> web.Response:
+        return web.json_response(
+            [self._current(s) for _, s in sorted(self.sessions.items())], dumps=_dumps
+        )
+
+    async def _crane(self, request: web.Request) -> web.Response:
+        try:
+            cid = int(request.match_info["crane_id"])
+        except ValueError:
+            raise web.HTTPBadRequest(text="crane id must be an integer") from None
+        session = self.sessions.get(cid)
+        if session is None:
+            raise web.HTTPNotFound(text=f"no crane {cid}")
+        return web.json_response(self._current(session), dumps=_dumps)
+
+    async def _metrics(self, request: web.Request) -> web.Response:
+        self.metrics.committed.set(self.store.committed["samples"])
+        return web.Response(
+            body=generate_latest(self.metrics.registry), content_type="text/plain", charset="utf-8"
+        )
+
+
+def _grow_receive_buffer(sock: socket.socket | None, size: int) -> None:
+    """Ask for a large receive buffer (beyond the system cap where permitted)."""
+    if sock is None:
+        return
+    force = getattr(socket, "SO_RCVBUFFORCE", None)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, force if force is not None else socket.SO_RCVBUF, size)
+    except (OSError, PermissionError):
+        with contextlib.suppress(OSError):
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, size)
+
+
+def _dumps(obj: object) -> str:
+    import json
+
+    def clean(o: object) -> object:
+        if isinstance(o, float) and not math.isfinite(o):
+            return None
+        if isinstance(o, dict):
+            return {k: clean(v) for k, v in o.items()}
+        if isinstance(o, list | tuple):
+            return [clean(v) for v in o]
+        return o
+
+    return json.dumps(clean(obj))

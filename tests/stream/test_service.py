@@ -1,0 +1,186 @@
+"""The service end to end through real sockets on 127.0.0.1: emulator -> service -> store/HTTP."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+from collections.abc import Sequence
+
+import aiohttp
+import numpy as np
+import pytest
+
+from cranesense.fusion.gap_estimator import RailGapEstimator
+from cranesense.fusion.plant import plant_channels
+from cranesense.spec import load_scenario
+from cranesense.store.database import SQLiteStore
+from cranesense.stream import protocol as proto
+from cranesense.stream.emulator import Emulator, Faults
+from cranesense.stream.service import CraneService, ServiceConfig
+
+LOOPBACK = "127.0.0.1"
+FAST = 20.0  # times real time
+
+
+@pytest.fixture(scope="module")
+def runs():
+    return {
+        "calm": plant_channels(load_scenario("calm").replace(duration=4.0)),
+        "storm": plant_channels(load_scenario("storm-gust").replace(duration=6.0)),
+    }
+
+
+class Collector(asyncio.DatagramProtocol):
+    def __init__(self) -> None:
+        self.messages: list[proto.Message] = []
+
+    def datagram_received(self, data: bytes, addr) -> None:
+        msg = proto.decode(data)
+        if not isinstance(msg, proto.Rejected):
+            self.messages.append(msg)
+
+
+async def start(tmp_path, crane, estimator=None, key=None, stale_periods=3.0):
+    loop = asyncio.get_running_loop()
+    transport, collector = await loop.create_datagram_endpoint(Collector, local_addr=(LOOPBACK, 0))
+    store = SQLiteStore(
+        tmp_path / "svc.db", [c.name for c in proto.CHANNELS], list(proto.VERDICT_FIELDS)
+    )
+    service = CraneService(
+        estimator or RailGapEstimator(crane),
+        crane,
+        store,
+        ServiceConfig(
+            listen=(LOOPBACK, 0),
+            http=(LOOPBACK, 0),
+            key=key,
+            verdict_to=transport.get_extra_info("sockname")[:2],
+            stale_periods=stale_periods,
+        ),
+    )
+    await service.start()
+    return service, store, collector, transport
+
+
+async def stop(service, store, transport):
+    await service.stop()
+    store.close()
+    transport.close()
+
+
+async def get_json(service, path):
+    host, port = service.http_address
+    async with aiohttp.ClientSession() as http, http.get(f"http://{host}:{port}{path}") as r:
+        return r.status, (
+            await r.json() if r.content_type == "application/json" else await r.text()
+        )
+
+
+def test_storm_danger_calm_safe_then_unknown_when_stale(tmp_path, crane, runs):
+    async def main():
+        service, store, collector, transport = await start(tmp_path, crane)
+        try:
+            calm = Emulator(runs["calm"], crane_ids=[1])
+            storm = Emulator(runs["storm"], crane_ids=[2])
+            await asyncio.gather(
+                calm.play(service.listen_address, speed=FAST),
+                storm.play(service.listen_address, speed=FAST),
+            )
+            await asyncio.sleep(service.config.stale_after + 0.1)
+            _, cranes = await get_json(service, "/cranes")
+            _, two = await get_json(service, "/cranes/2")
+            health = await get_json(service, "/health")
+            metrics = await get_json(service, "/metrics")
+            missing = await get_json(service, "/cranes/99")
+        finally:
+            await stop(service, store, transport)
+        return cranes, two, health, metrics, missing, collector
+
+    cranes, two, health, metrics, missing, collector = asyncio.run(main())
+    assert [c["crane_id"] for c in cranes] == [1, 2]
+    assert all(c["verdict"] == "UNKNOWN" for c in cranes)  # the streams have ended
+    assert "stale" in two["criteria"]
+    assert health[1]["sessions"] == 2
+    assert missing[0] == 404
+    assert "cranesense_datagrams_accepted_total" in metrics[1]
+    with SQLiteStore(tmp_path / "svc.db") as store:
+        v1 = [v["verdict"] for v in store.verdicts(1)]
+        v2 = store.verdicts(2)
+        assert store.count("samples", 1) == Emulator(runs["calm"]).n_samples
+    assert set(v1[:-1]) == {"SAFE"} and v1[-1] == "UNKNOWN"
+    dangers = [v for v in v2 if v["verdict"] == "DANGER"]
+    assert dangers and any("lift_off" in v["criteria"] for v in dangers)
+    assert any(v["wheel_load_RR"] == 0.0 for v in dangers)
+    # verdict datagrams came back over UDP too, for both cranes
+    sent = {m.crane_id for m in collector.messages if isinstance(m, proto.VerdictMessage)}
+    assert sent == {1, 2}
+
+
+def test_hmac_and_faults_are_counted_and_never_stop_the_service(tmp_path, crane, runs):
+    key = os.urandom(32)
+
+    async def main():
+        service, store, _, transport = await start(tmp_path, crane, key=key)
+        try:
+            good = Emulator(
+                runs["calm"],
+                crane_ids=[5],
+                key=key,
+                faults=Faults(duplicate=0.05, reorder=0.05),
+                seed=1,
+            )
+            forged = Emulator(runs["calm"], crane_ids=[5], key=b"wrong key" * 4)
+            unsigned = Emulator(runs["calm"], crane_ids=[5])
+            loop = asyncio.get_running_loop()
+            raw, _ = await loop.create_datagram_endpoint(
+                asyncio.DatagramProtocol, remote_addr=service.listen_address
+            )
+            rng = np.random.default_rng(0)
+            for _ in range(300):
+                raw.sendto(rng.bytes(int(rng.integers(0, 200))))
+            raw.close()
+            await asyncio.gather(
+                good.play(service.listen_address, speed=FAST),
+                forged.play(service.listen_address, speed=FAST),
+                unsigned.play(service.listen_address, speed=FAST),
+            )
+            await asyncio.sleep(0.1)
+            return dict(service.rejections), service.metrics.accepted._value.get()
+        finally:
+            await stop(service, store, transport)
+
+    rejections, accepted = asyncio.run(main())
+    n = Emulator(runs["calm"]).n_samples
+    assert accepted == n  # every valid sample, once
+    assert rejections["bad_hmac"] == n
+    assert rejections["missing_hmac"] == n
+    assert rejections["duplicate"] > 0
+    assert sum(rejections.values()) >= 2 * n + 300 - 5  # random bytes: all rejected
+    with SQLiteStore(tmp_path / "svc.db") as store:
+        assert store.count("samples", 5) == n
+
+
+class Exploding(RailGapEstimator):
+    def step(self, keys: Sequence[int], x: np.ndarray) -> np.ndarray:
+        raise RuntimeError("weights corrupt")
+
+
+def test_failed_model_and_missing_channel_give_unknown(tmp_path, crane, runs):
+    async def main():
+        service, store, _, transport = await start(tmp_path, crane, estimator=Exploding(crane))
+        try:
+            await Emulator(runs["calm"], crane_ids=[1]).play(service.listen_address, FAST)
+            partial = {k: v for k, v in runs["calm"].items() if k != "rail_gap_FL"}
+            await Emulator(partial, crane_ids=[2]).play(service.listen_address, FAST)
+            await asyncio.sleep(0.02)
+        finally:
+            await stop(service, store, transport)
+
+    asyncio.run(main())
+    with SQLiteStore(tmp_path / "svc.db") as store:
+        one = store.verdicts(1)
+        two = store.verdicts(2)
+    assert one and all(v["verdict"] == "UNKNOWN" for v in one)
+    assert "model_failed" in one[0]["criteria"]
+    assert two and all(v["verdict"] == "UNKNOWN" for v in two)
+    assert "rail_gap_FL" in two[0]["reasons"]
