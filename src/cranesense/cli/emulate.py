@@ -1,0 +1,77 @@
+"""``cranesense emulate``: play a scenario as a real UDP sensor stream."""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from cranesense.cli._common import console, fail, user_errors
+from cranesense.cli._net import parse_address, read_key
+from cranesense.cli.simulate import resolve_crane
+from cranesense.fusion.plant import plant_channels
+from cranesense.spec import load_scenario
+from cranesense.stream.emulator import Emulator, Faults
+
+
+def emulate(
+    scenario: Annotated[str, typer.Argument(help="Built-in scenario name or scenario TOML file.")],
+    to: Annotated[str, typer.Option("--to", metavar="HOST:PORT", help="The service.")] = (
+        "127.0.0.1:47800"
+    ),
+    rate: Annotated[float, typer.Option("--rate", help="Samples per second per crane.")] = 100.0,
+    crane_id: Annotated[int, typer.Option("--crane-id", help="First crane id.")] = 1,
+    cranes: Annotated[int, typer.Option("--cranes", help="Cranes, ids from --crane-id.")] = 1,
+    fault: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--fault",
+            help="drop=F, duplicate=F, reorder=F, corrupt=F, nan=F, stop-after=S (repeatable).",
+        ),
+    ] = None,
+    key_file: Annotated[Path | None, typer.Option("--key-file", help="Shared HMAC key.")] = None,
+    speed: Annotated[
+        str, typer.Option("--speed", help="realtime, max, or a factor such as 10.")
+    ] = "realtime",
+    crane: Annotated[str | None, typer.Option("--crane", metavar="NAME|FILE")] = None,
+) -> None:
+    """Simulate SCENARIO and send it, sample by sample, as cranesense datagrams."""
+    target = parse_address(to, "--to")
+    key = read_key(key_file)
+    if rate <= 0 or cranes < 1 or crane_id < 0:
+        fail(f"--rate {rate} / --cranes {cranes} / --crane-id {crane_id}: must be positive")
+    factor = {"realtime": 1.0, "max": None}.get(speed, speed)
+    if isinstance(factor, str):
+        try:
+            factor = float(factor)
+        except ValueError:
+            fail(f"--speed = {speed!r}: expected realtime, max or a number")
+        if factor <= 0:
+            fail(f"--speed = {speed!r}: must be positive")
+    try:
+        faults = Faults.parse(fault or [])
+    except ValueError as exc:
+        fail(str(exc))
+    with user_errors():
+        sc = load_scenario(scenario)
+        spec = resolve_crane(sc, crane, scenario)
+        channels = plant_channels(sc, spec)
+    emulator = Emulator(channels, rate, range(crane_id, crane_id + cranes), key, faults, sc.seed)
+    out = console()
+    out.print(
+        f"sending {sc.name} ({emulator.duration:g} s, {cranes} crane(s) at {rate:g} Hz) "
+        f"to {target[0]}:{target[1]}",
+        markup=False,
+    )
+    start = time.monotonic()
+    try:
+        sent = asyncio.run(emulator.play(target, factor))
+    except KeyboardInterrupt:
+        fail("interrupted", 130)
+    except OSError as exc:
+        fail(f"--to {to}: {exc.strerror or exc}")
+    wall = time.monotonic() - start
+    out.print(f"sent {sent} datagrams in {wall:.2f} s", markup=False)

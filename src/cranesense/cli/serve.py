@@ -1,0 +1,115 @@
+"""``cranesense serve``: the real-time service."""
+
+from __future__ import annotations
+
+import asyncio
+import signal
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from cranesense.cli._common import console, fail, user_errors
+from cranesense.cli._net import parse_address, read_key
+from cranesense.fusion import Estimator
+from cranesense.fusion.gap_estimator import RailGapEstimator
+from cranesense.spec import CraneSpec, load_crane
+from cranesense.store.database import SQLiteStore, StoreError
+from cranesense.stream import protocol as proto
+from cranesense.stream.service import CraneService, ServiceConfig
+
+PHYSICS_MODEL = "gaps"
+"""``--model gaps``: wheel loads from the rail-gap sensors and the wheel stiffness (no training)."""
+
+
+def load_estimator(model: str, crane: CraneSpec, rate: float) -> Estimator:
+    """The model behind ``--model``: a surrogate artifact folder, or ``gaps``."""
+    if model == PHYSICS_MODEL:
+        return RailGapEstimator(crane, sample_rate=rate)
+    from cranesense.fusion.surrogate_estimator import SurrogateEstimator
+
+    return SurrogateEstimator.from_artifact(Path(model), crane)
+
+
+def serve(
+    model: Annotated[
+        str,
+        typer.Option(
+            "--model",
+            metavar="MODEL_DIR|gaps",
+            help="Surrogate artifact folder, or 'gaps' for the rail-gap physics estimate.",
+        ),
+    ],
+    listen: Annotated[str, typer.Option("--listen", metavar="HOST:PORT")] = "127.0.0.1:47800",
+    http: Annotated[str, typer.Option("--http", metavar="HOST:PORT")] = "127.0.0.1:8080",
+    db: Annotated[Path, typer.Option("--db", help="SQLite database (WAL).")] = Path(
+        "cranesense.db"
+    ),
+    key_file: Annotated[Path | None, typer.Option("--key-file", help="Shared HMAC key.")] = None,
+    verdict_to: Annotated[
+        str | None, typer.Option("--verdict-to", metavar="HOST:PORT", help="Verdict datagrams.")
+    ] = None,
+    crane: Annotated[str | None, typer.Option("--crane", metavar="NAME|FILE")] = None,
+    rate: Annotated[float, typer.Option("--rate", help="Sensor rate per crane [Hz].")] = 100.0,
+    stale_periods: Annotated[
+        float, typer.Option("--stale-periods", help="Sample periods without data -> UNKNOWN.")
+    ] = 3.0,
+) -> None:
+    """Receive sensor datagrams, judge every crane, publish and store the verdicts."""
+    config = ServiceConfig(
+        listen=parse_address(listen, "--listen"),
+        http=parse_address(http, "--http"),
+        verdict_to=parse_address(verdict_to, "--verdict-to") if verdict_to else None,
+        key=read_key(key_file),
+        sample_rate=rate,
+        stale_periods=stale_periods,
+    )
+    if rate <= 0 or stale_periods <= 0:
+        fail(f"--rate {rate} and --stale-periods {stale_periods} must be positive")
+    with user_errors():
+        spec = load_crane(crane)
+        estimator = load_estimator(model, spec, rate)
+    try:
+        store = SQLiteStore(db, [c.name for c in proto.CHANNELS], list(proto.VERDICT_FIELDS))
+    except StoreError as exc:
+        fail(str(exc))
+    try:
+        asyncio.run(_run(estimator, spec, store, config))
+    finally:
+        store.close()
+
+
+async def _run(
+    estimator: Estimator, crane: CraneSpec, store: SQLiteStore, config: ServiceConfig
+) -> None:
+    service = CraneService(estimator, crane, store, config)
+    try:
+        await service.start()
+    except OSError as exc:
+        fail(
+            f"cannot listen on {config.listen[0]}:{config.listen[1]} or "
+            f"{config.http[0] if config.http else ''}: {exc.strerror or exc}"
+        )
+    out = console()
+    host, port = service.listen_address
+    web = (
+        f", HTTP on http://{service.http_address[0]}:{service.http_address[1]}"
+        if (service.http_address)
+        else ""
+    )
+    out.print(
+        f"cranesense serve: UDP on {host}:{port}{web}, model version "
+        f"{estimator.version}; Ctrl-C stops",
+        markup=False,
+    )
+    done = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, done.set)
+    await done.wait()
+    await service.stop()
+    out.print(
+        f"stopped; {store.committed['samples']} samples and "
+        f"{store.committed['verdicts']} verdicts stored in {store.path}",
+        markup=False,
+    )

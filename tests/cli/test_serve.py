@@ -1,0 +1,163 @@
+"""``cranesense serve`` and ``cranesense emulate`` as real processes on 127.0.0.1."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+
+import pytest
+
+from cranesense.store.database import SQLiteStore
+
+CLI = [sys.executable, "-m", "cranesense.cli.main"]
+
+
+def free_port(kind: int = socket.SOCK_DGRAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def get(url: str) -> str:
+    with urllib.request.urlopen(url, timeout=5) as r:
+        return r.read().decode()
+
+
+def metric(text: str, name: str) -> float:
+    return float(re.search(rf"^{name} (\S+)$", text, re.M).group(1))
+
+
+def wait_http(url: str, proc: subprocess.Popen, timeout: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise AssertionError(f"service exited: {proc.stderr.read()}")
+        try:
+            get(url)
+            return
+        except OSError:
+            time.sleep(0.2)
+    raise AssertionError("service did not come up")
+
+
+@pytest.fixture
+def service(tmp_path):
+    udp, web = free_port(), free_port(socket.SOCK_STREAM)
+    db = tmp_path / "svc.db"
+    proc = subprocess.Popen(
+        [
+            *CLI,
+            "serve",
+            "--model",
+            "gaps",
+            "--db",
+            str(db),
+            "--listen",
+            f"127.0.0.1:{udp}",
+            "--http",
+            f"127.0.0.1:{web}",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    base = f"http://127.0.0.1:{web}"
+    try:
+        wait_http(base + "/health", proc)
+        yield proc, udp, base, db
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
+
+
+def emulate(udp: int, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [*CLI, "emulate", *args, "--to", f"127.0.0.1:{udp}"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+
+
+def test_emulator_to_service_to_http_and_store_then_clean_stop(service):
+    proc, udp, base, db = service
+    done = emulate(udp, "calm", "--speed", "20", "--cranes", "2")
+    assert done.returncode == 0, done.stderr
+    time.sleep(0.3)
+    cranes = json.loads(get(base + "/cranes"))
+    assert [c["crane_id"] for c in cranes] == [1, 2]
+    assert all(c["verdict"] == "UNKNOWN" and "stale" in c["criteria"] for c in cranes)
+    metrics = get(base + "/metrics")
+    accepted = float(
+        re.search(r"^cranesense_datagrams_accepted_total (\S+)$", metrics, re.M).group(1)
+    )
+    assert accepted == 2 * 1001
+    proc.send_signal(signal.SIGTERM)
+    out, _ = proc.communicate(timeout=20)
+    assert proc.returncode == 0
+    assert "2002 samples" in out
+    with SQLiteStore(db) as store:
+        assert store.count("samples") == 2002
+        safe = [v["verdict"] for v in store.verdicts(1)]
+    assert safe.count("SAFE") == len(safe) - 1 and safe[-1] == "UNKNOWN"
+
+
+def test_kill_minus_9_under_load_keeps_every_committed_sample(service):
+    proc, udp, base, db = service
+    load = subprocess.Popen(
+        [
+            *CLI,
+            "emulate",
+            "paper-hazard",
+            "--to",
+            f"127.0.0.1:{udp}",
+            "--speed",
+            "5",
+            "--cranes",
+            "4",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        committed = 0.0
+        deadline = time.monotonic() + 60
+        while committed < 1500 and time.monotonic() < deadline:
+            metrics = get(base + "/metrics")
+            committed = float(
+                re.search(r"^cranesense_samples_committed (\S+)$", metrics, re.M).group(1)
+            )
+            time.sleep(0.05)
+        assert committed >= 1500
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(10)
+    finally:
+        load.kill()
+        load.wait(10)
+    with SQLiteStore(db) as store:
+        assert store.count("samples") >= committed
+
+
+def test_bad_addresses_and_keys_are_one_line_errors(tmp_path):
+    short_key = tmp_path / "k"
+    short_key.write_bytes(b"short")
+    for args in (
+        ["serve", "--model", "gaps", "--listen", "nowhere"],
+        ["serve", "--model", "gaps", "--http", "127.0.0.1:99999"],
+        ["serve", "--model", "gaps", "--key-file", str(short_key)],
+        ["emulate", "calm", "--to", "127.0.0.1:1", "--fault", "melt=1"],
+        ["emulate", "calm", "--to", "127.0.0.1:1", "--speed", "warp"],
+    ):
+        r = subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=60)
+        assert r.returncode == 2, (args, r.stderr)
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("error:"), r.stderr
+        assert "Traceback" not in r.stderr
