@@ -10,7 +10,7 @@ import typer
 from typer._click.exceptions import ClickException, UsageError  # typer 0.29 vendors click
 from typer.core import TyperGroup
 
-from cranesense.cli import assess, demo, envelope, scenarios, simulate
+from cranesense.cli import assess, demo, emulate, envelope, scenarios, serve, simulate
 from cranesense.cli._common import USAGE_ERROR, print_error
 
 
@@ -60,6 +60,8 @@ app.command("simulate")(simulate.simulate)
 app.command("assess")(assess.assess)
 app.command("demo")(demo.demo)
 app.command("envelope")(envelope.envelope)
+app.command("serve")(serve.serve)
+app.command("emulate")(emulate.emulate)
 
 if __name__ == "__main__":  # pragma: no cover
     app()
