@@ -91,7 +91,7 @@ def test_emulator_to_service_to_http_and_store_then_clean_stop(service):
     proc, udp, base, db = service
     done = emulate(udp, "calm", "--speed", "20", "--cranes", "2")
     assert done.returncode == 0, done.stderr
-    time.sleep(0.3)
+    time.sleep(0.6)  # beyond the 0.3 s stale bound
     cranes = json.loads(get(base + "/cranes"))
     assert [c["crane_id"] for c in cranes] == [1, 2]
     assert all(c["verdict"] == "UNKNOWN" and "stale" in c["criteria"] for c in cranes)

@@ -40,7 +40,8 @@ class Collector(asyncio.DatagramProtocol):
             self.messages.append(msg)
 
 
-async def start(tmp_path, crane, estimator=None, key=None, stale_periods=3.0):
+async def start(tmp_path, crane, estimator=None, key=None, stale_periods=30.0):
+    # 0.3 s: a loaded test machine must not make a live stream look stale
     loop = asyncio.get_running_loop()
     transport, collector = await loop.create_datagram_endpoint(Collector, local_addr=(LOOPBACK, 0))
     store = SQLiteStore(
@@ -86,7 +87,7 @@ def test_storm_danger_calm_safe_then_unknown_when_stale(tmp_path, crane, runs):
                 calm.play(service.listen_address, speed=FAST),
                 storm.play(service.listen_address, speed=FAST),
             )
-            await asyncio.sleep(service.config.stale_after + 0.1)
+            await asyncio.sleep(service.config.stale_after + 0.2)
             _, cranes = await get_json(service, "/cranes")
             _, two = await get_json(service, "/cranes/2")
             health = await get_json(service, "/health")
