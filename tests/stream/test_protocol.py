@@ -138,5 +138,5 @@ def test_documented_example_bytes():
         p.Sample(crane_id=3, sequence=17, timestamp=1_765_000_000.25, values={"wind_speed": 12.5})
     )
     assert data.hex() == (
-        "4352534e0101000003000000110000009020" "0b1642450600080001000000" "00004841ef5912a8"
+        "4352534e01010000030000001100000090200b164245060008000100000000004841ef5912a8"
     )

@@ -102,6 +102,7 @@ def test_storm_danger_calm_safe_then_unknown_when_stale(tmp_path, crane, runs):
     assert all(c["verdict"] == "UNKNOWN" for c in cranes)  # the streams have ended
     assert "stale" in two["criteria"]
     assert health[1]["sessions"] == 2
+    assert 0 < health[1]["latency"]["p50"] <= health[1]["latency"]["p99"] < 1.0
     assert missing[0] == 404
     assert "cranesense_datagrams_accepted_total" in metrics[1]
     with SQLiteStore(tmp_path / "svc.db") as store:
@@ -146,7 +147,7 @@ def test_hmac_and_faults_are_counted_and_never_stop_the_service(tmp_path, crane,
                 unsigned.play(service.listen_address, speed=FAST),
             )
             await asyncio.sleep(0.1)
-            return dict(service.rejections), service.metrics.accepted._value.get()
+            return dict(service.rejections), service.accepted
         finally:
             await stop(service, store, transport)
 

@@ -15,7 +15,7 @@ import contextlib
 import math
 import socket
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -33,6 +33,8 @@ from cranesense.stream import protocol as proto
 from cranesense.stream.session import Session
 
 Address = tuple[str, int]
+DRAIN = 128
+"""Datagrams read per wake-up before a batch is judged: bounds the wait of the first one."""
 
 
 @dataclass(frozen=True)
@@ -97,7 +99,7 @@ class _Metrics:
         )
 
 
-class CraneService(asyncio.DatagramProtocol):
+class CraneService:
     """The service; ``await start()``, then ``await stop()`` (or run :func:`serve`)."""
 
     def __init__(
@@ -115,15 +117,17 @@ class CraneService(asyncio.DatagramProtocol):
         self.clock = clock
         self.sessions: dict[int, Session] = {}
         self.rejections: Counter[str] = Counter()
+        self.accepted = 0
         self.metrics = _Metrics()
         self._nominal = NominalLoads(crane)
         self._due: dict[int, float] = {}
         self._scheduled = False
-        self._transport: asyncio.DatagramTransport | None = None
+        self._sock: socket.socket | None = None
         self._out: asyncio.DatagramTransport | None = None
         self._http: web.AppRunner | None = None
         self._watch: asyncio.Task | None = None
         self._verdict_seq = 0
+        self._latencies: deque[float] = deque(maxlen=100_000)
         self._started = 0.0
         self.listen_address: Address | None = None
         self.http_address: Address | None = None
@@ -134,11 +138,19 @@ class CraneService(asyncio.DatagramProtocol):
     async def start(self) -> None:
         loop = asyncio.get_running_loop()
         self._started = self.clock()
-        self._transport, _ = await loop.create_datagram_endpoint(
-            lambda: self, local_addr=self.config.listen
-        )
-        self.listen_address = self._transport.get_extra_info("sockname")[:2]
-        _grow_receive_buffer(self._transport.get_extra_info("socket"), self.config.receive_buffer)
+        host, port = self.config.listen
+        family = socket.AF_INET6 if ":" in host else socket.AF_INET
+        sock = socket.socket(family, socket.SOCK_DGRAM)
+        try:
+            sock.setblocking(False)
+            sock.bind((host, port))
+        except OSError:
+            sock.close()
+            raise
+        _grow_receive_buffer(sock, self.config.receive_buffer)
+        self._sock = sock
+        self.listen_address = sock.getsockname()[:2]
+        loop.add_reader(sock.fileno(), self._drain)
         if self.config.verdict_to is not None:
             self._out, _ = await loop.create_datagram_endpoint(
                 asyncio.DatagramProtocol, remote_addr=self.config.verdict_to
@@ -156,8 +168,10 @@ class CraneService(asyncio.DatagramProtocol):
 
     async def stop(self) -> None:
         """Stop receiving, judge what is pending, and flush the store."""
-        if self._transport is not None:
-            self._transport.close()
+        if self._sock is not None:
+            asyncio.get_running_loop().remove_reader(self._sock.fileno())
+            self._sock.close()
+            self._sock = None
         if self._watch is not None:
             self._watch.cancel()
         if self._due:
@@ -181,6 +195,19 @@ class CraneService(asyncio.DatagramProtocol):
 
     # -- receiving ------------------------------------------------------------------------
 
+    def _drain(self) -> None:
+        # read everything waiting (up to a bound) before judging: the due cranes of one
+        # wake-up then share one model step, where asyncio's transport reads one datagram
+        # per turn of the loop
+        for _ in range(DRAIN):
+            try:
+                data, addr = self._sock.recvfrom(proto.MAX_DATAGRAM + 1)  # type: ignore[union-attr]
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                return
+            self.datagram_received(data, addr)
+
     def datagram_received(self, data: bytes, addr: Address) -> None:
         received = self.clock()
         msg = proto.decode(data, self.config.key)
@@ -199,6 +226,7 @@ class CraneService(asyncio.DatagramProtocol):
             self._reject(why)
             return
         self.metrics.accepted.inc()
+        self.accepted += 1
         self.store.add_samples(
             [SampleRow(msg.crane_id, msg.sequence, msg.timestamp, time.time(), msg.values)]
         )
@@ -304,6 +332,7 @@ class CraneService(asyncio.DatagramProtocol):
         self.metrics.verdicts.labels(verdict.value).inc()
         if math.isfinite(received):
             self.metrics.latency.observe(now - received)
+            self._latencies.append(now - received)
         self.store.add_verdicts(
             [
                 VerdictRow(
@@ -378,6 +407,14 @@ class CraneService(asyncio.DatagramProtocol):
         v["data_age"] = session.age(self.clock())
         return v
 
+    def latency_quantiles(self) -> dict[str, float | None]:
+        """Receipt-to-verdict latency over the last 100,000 verdicts [s]."""
+        if not self._latencies:
+            return {"p50": None, "p99": None, "max": None}
+        lat = np.fromiter(self._latencies, float)
+        p50, p99 = np.quantile(lat, [0.5, 0.99])
+        return {"p50": float(p50), "p99": float(p99), "max": float(lat.max())}
+
     async def _health(self, request: web.Request) -> web.Response:
         return web.json_response(
             {
@@ -386,6 +423,9 @@ class CraneService(asyncio.DatagramProtocol):
                 "sessions": len(self.sessions),
                 "model_version": self.estimator.version,
                 "samples_committed": self.store.committed["samples"],
+                "accepted": self.accepted,
+                "rejected": dict(self.rejections),
+                "latency": self.latency_quantiles(),
             }
         )
 

@@ -1,0 +1,302 @@
+"""Load and fuzz figures of ``cranesense serve`` over real UDP on 127.0.0.1.
+
+1. Ceiling: the raw asyncio UDP receive rate on this machine (a bare counting protocol).
+2. Load: K cranes at 100 Hz for S seconds against a running service (separate processes):
+   datagrams lost, receipt-to-verdict latency p50/p99, the service's CPU use.
+3. Highest sustainable rate: more cranes until datagrams are lost or p99 exceeds 20 ms.
+4. Fuzz: N malformed datagrams interleaved with a valid stream, with an HMAC key: the service
+   must stay up, store every valid sample and count every rejection by reason.
+
+Run: ``python benchmarks/bench_service.py --model MODEL_DIR|gaps [--cranes 50] [--seconds 60]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+
+from cranesense.fusion.plant import plant_channels
+from cranesense.spec import load_scenario
+from cranesense.store.database import SQLiteStore
+from cranesense.stream import protocol as proto
+from cranesense.stream.emulator import Emulator
+
+CLI = [sys.executable, "-m", "cranesense.cli.main"]
+
+
+def free_port(kind: int = socket.SOCK_DGRAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def cpu_seconds(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def health(base: str) -> dict:
+    with urllib.request.urlopen(base + "/health", timeout=5) as r:
+        return json.loads(r.read())
+
+
+class Service:
+    def __init__(self, model: str, folder: Path, key_file: Path | None = None) -> None:
+        self.udp, web = free_port(), free_port(socket.SOCK_STREAM)
+        self.base = f"http://127.0.0.1:{web}"
+        self.db = folder / "bench.db"
+        args = [
+            *CLI,
+            "serve",
+            "--model",
+            model,
+            "--db",
+            str(self.db),
+            "--listen",
+            f"127.0.0.1:{self.udp}",
+            "--http",
+            f"127.0.0.1:{web}",
+            "--stale-periods",
+            "50",
+        ]
+        if key_file is not None:
+            args += ["--key-file", str(key_file)]
+        self.proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        deadline = time.monotonic() + 120
+        while True:
+            try:
+                health(self.base)
+                break
+            except OSError:
+                if self.proc.poll() is not None or time.monotonic() > deadline:
+                    raise SystemExit(f"service did not start: {self.proc.stderr.read()}") from None
+                time.sleep(0.2)
+
+    def stop(self) -> None:
+        self.proc.terminate()
+        self.proc.wait(60)
+
+
+async def raw_ceiling(seconds: float = 3.0) -> float:
+    class Count(asyncio.DatagramProtocol):
+        n = 0
+
+        def datagram_received(self, data, addr) -> None:
+            Count.n += 1
+
+    loop = asyncio.get_running_loop()
+    port = free_port()
+    transport, _ = await loop.create_datagram_endpoint(Count, local_addr=("127.0.0.1", port))
+    datagram = proto.encode_sample(proto.Sample(1, 0, 0.0, {"wind_speed": 1.0, "theta": 0.0}))
+    sender = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            (
+                "import socket, time, sys\n"
+                "s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)\n"
+                f"d = bytes.fromhex('{datagram.hex()}')\n"
+                f"end = time.monotonic() + {seconds}\n"
+                "while time.monotonic() < end:\n"
+                "    for _ in range(100):\n"
+                f"        s.sendto(d, ('127.0.0.1', {port}))\n"
+            ),
+        ]
+    )
+    await asyncio.sleep(0.3)
+    start_n, start = Count.n, time.monotonic()
+    await asyncio.sleep(seconds - 0.6)
+    rate = (Count.n - start_n) / (time.monotonic() - start)
+    sender.wait()
+    transport.close()
+    return rate
+
+
+def load_run(service: Service, channels: dict, cranes: int, seconds: float) -> dict:
+    """Play ``cranes`` cranes at 100 Hz for ``seconds`` (real time) from another process."""
+    before = health(service.base)
+    cpu0, t0 = cpu_seconds(service.proc.pid), time.monotonic()
+    emulator = subprocess.run(
+        [
+            *CLI,
+            "emulate",
+            "paper-hazard",
+            "--to",
+            f"127.0.0.1:{service.udp}",
+            "--cranes",
+            str(cranes),
+            "--crane-id",
+            str(before["sessions"] * 1000 + 1),
+            "--fault",
+            f"stop-after={seconds}",
+        ],
+        capture_output=True,
+        text=True,
+    )
+    if emulator.returncode != 0:
+        raise SystemExit(emulator.stderr)
+    sent = int(emulator.stdout.split("sent ")[1].split()[0])
+    time.sleep(0.5)
+    after = health(service.base)
+    wall = time.monotonic() - t0
+    return {
+        "cranes": cranes,
+        "rate": sent / seconds,
+        "sent": sent,
+        "lost": sent - (after["accepted"] - before["accepted"]),
+        "rejected": {
+            k: v - before["rejected"].get(k, 0)
+            for k, v in after["rejected"].items()
+            if v != before["rejected"].get(k, 0)
+        },
+        "p50_ms": 1e3 * after["latency"]["p50"],
+        "p99_ms": 1e3 * after["latency"]["p99"],
+        "cpu": (cpu_seconds(service.proc.pid) - cpu0) / wall,
+    }
+
+
+def fuzz(model: str, folder: Path, n_bad: int, channels: dict) -> dict:
+    key = os.urandom(32)
+    key_file = folder / "key"
+    key_file.write_bytes(key)
+    service = Service(model, folder, key_file)
+    rng = np.random.default_rng(1)
+    valid = list(Emulator(channels, 100.0, range(1, 6), key).datagrams(time.time()))
+    good = [d for _, _, d in valid]
+    bad: list[bytes] = []
+    kinds: dict[str, int] = {}
+
+    def add(kind: str, data: bytes) -> None:
+        bad.append(data)
+        kinds[kind] = kinds.get(kind, 0) + 1
+
+    header = proto.HEADER_SIZE
+
+    def malformed(i: int, sent: list[bytes]) -> None:
+        g = good[int(rng.integers(len(good)))]
+        k = i % 9
+        if k == 0:
+            add("random", rng.bytes(int(rng.integers(0, 1600))))
+        elif k == 1:
+            add("truncated", g[: int(rng.integers(0, len(g)))])
+        elif k == 2:
+            j = int(rng.integers(len(g)))
+            add("bit_flip", g[:j] + bytes([g[j] ^ (1 << int(rng.integers(8)))]) + g[j + 1 :])
+        elif k == 3:
+            add("magic_version", b"XXXX" + g[4:] if i % 2 else g[:4] + b"\x09" + g[5:])
+        elif k == 4:
+            add("bad_crc", g[: header + 4] + bytes([g[header + 4] ^ 0xFF]) + g[header + 5 :])
+        elif k == 5:
+            add("bad_hmac", g[:-32] + rng.bytes(32))
+        elif k == 6:
+            add("missing_hmac", proto.encode_sample(proto.decode(g, key)))
+        elif k == 7:
+            s = proto.decode(g, key)
+            name = list(s.values)[int(rng.integers(len(s.values)))]
+            value = float("nan") if i % 2 else 1e9
+            add(
+                "nan_range",
+                proto.encode_sample(
+                    proto.Sample(s.crane_id, s.sequence, s.timestamp, {**s.values, name: value}),
+                    key,
+                ),
+            )
+        else:
+            # a datagram already sent, sent again (a replay cannot come from the future)
+            add("replayed", sent[int(rng.integers(len(sent)))] if sent else rng.bytes(40))
+
+    # the valid stream keeps its order; the malformed ones fall at random places in it
+    is_bad = np.zeros(len(good) + n_bad, bool)
+    is_bad[rng.choice(is_bad.size, n_bad, replace=False)] = True
+    stream: list[bytes] = []
+    sent_good: list[bytes] = []
+    goods = iter(good)
+    for b in is_bad:
+        if b:
+            malformed(len(bad), sent_good)
+            stream.append(bad[-1])
+        else:
+            sent_good.append(next(goods))
+            stream.append(sent_good[-1])
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    t0 = time.monotonic()
+    for j, data in enumerate(stream):
+        sock.sendto(data, ("127.0.0.1", service.udp))
+        if j % 50 == 49:
+            time.sleep(0.005)  # about 10,000 datagrams/s
+    sent_wall = time.monotonic() - t0
+    time.sleep(1.0)
+    h = health(service.base)
+    service.stop()
+    with SQLiteStore(service.db) as store:
+        stored = store.count("samples")
+    return {
+        "valid": len(good),
+        "malformed": len(bad),
+        "kinds": kinds,
+        "seconds": sent_wall,
+        "accepted": h["accepted"],
+        "stored": stored,
+        "rejected": h["rejected"],
+        "rejected_total": sum(h["rejected"].values()),
+        "alive": service.proc.returncode == 0,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--model", default="gaps")
+    ap.add_argument("--cranes", type=int, default=50)
+    ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--fuzz", type=int, default=100_000)
+    ap.add_argument("--ramp", default="100,200,400")
+    args = ap.parse_args()
+    channels = plant_channels(load_scenario("paper-hazard"))
+    print(f"machine: {os.cpu_count()} cores; model {args.model}")
+    print(f"raw asyncio UDP receive ceiling: {asyncio.run(raw_ceiling()):,.0f} datagrams/s")
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        service = Service(args.model, folder)
+        try:
+            r = load_run(service, channels, args.cranes, args.seconds)
+            print(
+                f"load: {r['cranes']} cranes at 100 Hz ({r['rate']:,.0f} datagrams/s) for "
+                f"{args.seconds:g} s: {r['lost']} of {r['sent']} lost, latency p50 "
+                f"{r['p50_ms']:.2f} ms, p99 {r['p99_ms']:.2f} ms, service CPU {r['cpu']:.0%}"
+            )
+            for cranes in (int(c) for c in args.ramp.split(",") if c):
+                r = load_run(service, channels, cranes, 10.0)
+                ok = r["lost"] == 0 and r["p99_ms"] <= 20.0
+                print(
+                    f"ramp: {cranes} cranes ({r['rate']:,.0f}/s): lost {r['lost']}, p99 "
+                    f"{r['p99_ms']:.2f} ms, CPU {r['cpu']:.0%} -> "
+                    f"{'sustained' if ok else 'NOT sustained'}"
+                )
+                if not ok:
+                    break
+        finally:
+            service.stop()
+        (folder / "bench.db").unlink(missing_ok=True)
+        if args.fuzz:
+            f = fuzz(args.model, folder, args.fuzz, channels)
+            print(
+                f"fuzz: {f['malformed']:,} malformed ({f['kinds']}) among {f['valid']:,} valid "
+                f"in {f['seconds']:.1f} s: service up: {f['alive']}, valid accepted "
+                f"{f['accepted']:,}, stored {f['stored']:,}, rejected {f['rejected_total']:,} "
+                f"by reason {f['rejected']}"
+            )
+
+
+if __name__ == "__main__":
+    main()
