@@ -34,3 +34,12 @@ def test_batch_matches_assess_sample_on_random_states():
         assert len(messages) >= len(criteria)
     verdicts = {v for v, _, _ in batch}
     assert len(verdicts) == 4  # the sample covers every verdict
+
+
+def test_lift_off_is_named_first():
+    limits = load_crane().safety
+    nominal = np.full((1, 4), 80e3)
+    loads = np.array([[1e3, 160e3, 159e3, 0.0]])
+    verdict, criteria, messages = assess_batch(loads, np.zeros(1), np.zeros(1), nominal, limits)[0]
+    assert verdict.value == "DANGER"
+    assert criteria[0] == "lift_off" and messages[0].startswith("RR wheel lifted off")

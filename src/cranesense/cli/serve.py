@@ -17,6 +17,7 @@ from cranesense.spec import CraneSpec, load_crane
 from cranesense.store.database import SQLiteStore, StoreError
 from cranesense.stream import protocol as proto
 from cranesense.stream.service import CraneService, ServiceConfig
+from cranesense.web import live
 
 PHYSICS_MODEL = "gaps"
 """``--model gaps``: wheel loads from the rail-gap sensors and the wheel stiffness (no training)."""
@@ -83,6 +84,7 @@ async def _run(
     estimator: Estimator, crane: CraneSpec, store: SQLiteStore, config: ServiceConfig
 ) -> None:
     service = CraneService(estimator, crane, store, config)
+    service.add_routes(lambda app: live.mount(app, service.snapshot, store))
     try:
         await service.start()
     except OSError as exc:

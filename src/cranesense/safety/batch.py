@@ -59,14 +59,17 @@ def assess_batch(
             severity = Verdict.UNKNOWN.severity
             criteria.append("invalid_data")
             messages.append("invalid (non-finite) indicator or nominal load")
+        # the gravest first: lift-off, then alarms, then warnings
         for j, w in enumerate(WHEELS):
             if lifted[i, j]:
                 criteria.append("lift_off")
                 messages.append(f"{w} wheel lifted off the rail (load 0 N)")
+        for j, w in enumerate(WHEELS):
             if alarm[i, j]:
                 criteria.append("wheel_load_alarm")
                 messages.append(f"{w} wheel load {change[i, j]:+.1%} vs nominal (alarm)")
-            elif warn[i, j]:
+        for j, w in enumerate(WHEELS):
+            if warn[i, j]:
                 criteria.append("wheel_load_warning")
                 messages.append(f"{w} wheel load {change[i, j]:+.1%} vs nominal (warning)")
         if lat_fired[i]:

@@ -128,6 +128,7 @@ class CraneService:
         self._watch: asyncio.Task | None = None
         self._verdict_seq = 0
         self._latencies: deque[float] = deque(maxlen=100_000)
+        self._route_hooks: list[Callable[[web.Application], None]] = []
         self._started = 0.0
         self.listen_address: Address | None = None
         self.http_address: Address | None = None
@@ -156,7 +157,7 @@ class CraneService:
                 asyncio.DatagramProtocol, remote_addr=self.config.verdict_to
             )
         if self.config.http is not None:
-            self._http = web.AppRunner(self._app(), access_log=None)
+            self._http = web.AppRunner(self._app(), access_log=None, shutdown_timeout=2.0)
             await self._http.setup()
             site = web.TCPSite(self._http, *self.config.http)
             await site.start()
@@ -383,8 +384,24 @@ class CraneService:
 
     # -- HTTP -----------------------------------------------------------------------------
 
+    def add_routes(self, hook: Callable[[web.Application], None]) -> None:
+        """Let another part (the live page) add its routes to the HTTP app before start."""
+        self._route_hooks.append(hook)
+
+    def snapshot(self) -> dict:
+        """Every crane's current verdict and measured channels, for pages and tools."""
+        now = time.time()
+        cranes = []
+        for _, session in sorted(self.sessions.items()):
+            card = self._current(session)
+            card["measured"] = dict(session.values)
+            cranes.append(card)
+        return {"time": now, "limits": self.crane.safety.model_dump(), "cranes": cranes}
+
     def _app(self) -> web.Application:
         app = web.Application()
+        for hook in self._route_hooks:
+            hook(app)
         app.router.add_get("/health", self._health)
         app.router.add_get("/cranes", self._cranes)
         app.router.add_get("/cranes/{crane_id}", self._crane)

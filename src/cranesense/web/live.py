@@ -1,0 +1,82 @@
+"""Routes of the live page: the page itself, the event stream, and stored history for replay.
+
+``GET /`` serves a self-contained page (no CDN, no external script). ``GET /events`` is a
+server-sent event stream of every crane's state, ``rate`` times a second. ``GET /history``
+returns a crane's stored samples and verdicts between two times, for replay.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import math
+from collections.abc import Callable
+from importlib import resources
+
+from aiohttp import web
+
+from cranesense.store.database import SQLiteStore
+
+PAGE = "index.html"
+
+
+def _clean(o: object) -> object:
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    if isinstance(o, dict):
+        return {k: _clean(v) for k, v in o.items()}
+    if isinstance(o, list | tuple):
+        return [_clean(v) for v in o]
+    return o
+
+
+def mount(
+    app: web.Application,
+    snapshot: Callable[[], dict],
+    store: SQLiteStore | None = None,
+    rate: float = 10.0,
+) -> None:
+    """Add ``/``, ``/events`` and ``/history`` to an aiohttp application."""
+    page = resources.files("cranesense.web.static").joinpath(PAGE).read_bytes()
+    closing = asyncio.Event()
+
+    async def on_shutdown(app: web.Application) -> None:
+        closing.set()  # end the event streams so the server can stop at once
+
+    async def index(request: web.Request) -> web.Response:
+        return web.Response(body=page, content_type="text/html", charset="utf-8")
+
+    async def events(request: web.Request) -> web.StreamResponse:
+        response = web.StreamResponse(
+            headers={"Content-Type": "text/event-stream", "Cache-Control": "no-cache"}
+        )
+        await response.prepare(request)
+        try:
+            while not closing.is_set():
+                data = json.dumps(_clean(snapshot()))
+                await response.write(f"data: {data}\n\n".encode())
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(closing.wait(), 1.0 / rate)
+        except (ConnectionResetError, asyncio.CancelledError):
+            pass
+        return response
+
+    async def history(request: web.Request) -> web.Response:
+        if store is None:
+            raise web.HTTPNotFound(text="no store")
+        try:
+            crane = int(request.query["crane"])
+            start = float(request.query.get("from", "-inf"))
+            end = float(request.query.get("to", "inf"))
+        except (KeyError, ValueError):
+            raise web.HTTPBadRequest(text="give crane=<id>, from=<unix s>, to=<unix s>") from None
+        samples = await asyncio.to_thread(store.samples, crane, start, end)
+        verdicts = await asyncio.to_thread(store.verdicts, crane, start - 1.0, end + 1.0)
+        body = json.dumps(_clean({"crane": crane, "samples": samples, "verdicts": verdicts}))
+        return web.Response(text=body, content_type="application/json")
+
+    app.on_shutdown.append(on_shutdown)
+    app.router.add_get("/", index)
+    app.router.add_get("/events", events)
+    app.router.add_get("/history", history)

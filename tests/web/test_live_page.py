@@ -1,0 +1,120 @@
+"""The live page in headless Chromium: DANGER with lift-off, plots fed, UNKNOWN when stale."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.cli.test_serve import CLI, free_port, wait_http
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+DRIVER = shutil.which("chromedriver") or "/usr/bin/chromedriver"
+HAVE_BROWSER = Path(CHROMIUM).exists() and Path(DRIVER).exists()
+
+pytestmark = pytest.mark.skipif(
+    not HAVE_BROWSER and not os.environ.get("CI"),
+    reason="Debian chromium and chromium-driver are not installed (CI installs them)",
+)
+
+
+@pytest.fixture
+def browser():
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = CHROMIUM
+    for flag in (
+        "--headless=new",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-quic",
+        "--no-first-run",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        "--window-size=1400,1000",
+    ):
+        opts.add_argument(flag)
+    driver = webdriver.Chrome(service=Service(DRIVER), options=opts)
+    try:
+        yield driver
+    finally:
+        driver.quit()
+
+
+def wait_for(fn, timeout: float, what: str):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = fn()
+        if value:
+            return value
+        time.sleep(0.1)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def test_storm_gust_shows_danger_then_unknown(browser, tmp_path):
+    udp, web = free_port(), free_port(__import__("socket").SOCK_STREAM)
+    serve = subprocess.Popen(
+        [
+            *CLI,
+            "serve",
+            "--model",
+            "gaps",
+            "--db",
+            str(tmp_path / "live.db"),
+            "--listen",
+            f"127.0.0.1:{udp}",
+            "--http",
+            f"127.0.0.1:{web}",
+            "--stale-periods",
+            "30",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    emulator = None
+    try:
+        base = f"http://127.0.0.1:{web}"
+        wait_http(base + "/health", serve)
+        browser.get(base + "/")
+        emulator = subprocess.Popen(
+            [*CLI, "emulate", "storm-gust", "--to", f"127.0.0.1:{udp}", "--crane-id", "7"],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        card = wait_for(lambda: browser.find_elements("id", "card-7"), 60, "the crane's card")[0]
+        wait_for(lambda: card.get_attribute("data-verdict") == "DANGER", 30, "DANGER")
+        wait_for(lambda: "lifted off" in card.text, 30, "the lift-off reason")
+        assert "lift_off" in card.text
+        points = browser.execute_script("return window.cranesense.series[7].length")
+        assert points > 10
+        drawn = browser.execute_script(
+            "return ['plot-wind','plot-loads','plot-offsets','plot-swing']"
+            ".map(id => Number(document.getElementById(id).dataset.points))"
+        )
+        assert all(n > 10 for n in drawn), drawn
+        shot = tmp_path / "live-page.png"
+        browser.save_screenshot(str(shot))
+        assert shot.stat().st_size > 20_000
+        if os.environ.get("CRANESENSE_SCREENSHOT"):
+            shutil.copy(shot, os.environ["CRANESENSE_SCREENSHOT"])
+        emulator.terminate()
+        emulator.wait(10)
+        wait_for(lambda: card.get_attribute("data-verdict") == "UNKNOWN", 5, "UNKNOWN")
+        colour = card.value_of_css_property("border-left-color")
+        assert colour in (
+            "rgba(138, 143, 152, 1)",
+            "rgb(138, 143, 152)",
+        )  # grey, not the last state
+    finally:
+        if emulator is not None and emulator.poll() is None:
+            emulator.kill()
+        serve.terminate()
+        serve.wait(20)
