@@ -16,7 +16,7 @@ from cranesense.spec import load_scenario
 from cranesense.store.database import SQLiteStore
 from cranesense.stream import protocol as proto
 from cranesense.stream.emulator import Emulator, Faults
-from cranesense.stream.service import CraneService, ServiceConfig
+from cranesense.stream.service import VERDICT_COLUMNS, CraneService, ServiceConfig
 
 LOOPBACK = "127.0.0.1"
 FAST = 20.0  # times real time
@@ -45,7 +45,7 @@ async def start(tmp_path, crane, estimator=None, key=None, stale_periods=30.0):
     loop = asyncio.get_running_loop()
     transport, collector = await loop.create_datagram_endpoint(Collector, local_addr=(LOOPBACK, 0))
     store = SQLiteStore(
-        tmp_path / "svc.db", [c.name for c in proto.CHANNELS], list(proto.VERDICT_FIELDS)
+        tmp_path / "svc.db", [c.name for c in proto.CHANNELS], list(VERDICT_COLUMNS)
     )
     service = CraneService(
         estimator or RailGapEstimator(crane),

@@ -10,7 +10,7 @@ import typer
 from typer._click.exceptions import ClickException, UsageError  # typer 0.29 vendors click
 from typer.core import TyperGroup
 
-from cranesense.cli import assess, demo, emulate, envelope, scenarios, serve, simulate
+from cranesense.cli import assess, demo, emulate, envelope, report, scenarios, serve, simulate
 from cranesense.cli._common import USAGE_ERROR, print_error
 
 
@@ -62,6 +62,7 @@ app.command("demo")(demo.demo)
 app.command("envelope")(envelope.envelope)
 app.command("serve")(serve.serve)
 app.command("emulate")(emulate.emulate)
+app.command("report")(report.report)
 
 if __name__ == "__main__":  # pragma: no cover
     app()

@@ -16,7 +16,7 @@ from cranesense.fusion.gap_estimator import RailGapEstimator
 from cranesense.spec import CraneSpec, load_crane
 from cranesense.store.database import SQLiteStore, StoreError
 from cranesense.stream import protocol as proto
-from cranesense.stream.service import CraneService, ServiceConfig
+from cranesense.stream.service import VERDICT_COLUMNS, CraneService, ServiceConfig
 from cranesense.web import live
 
 PHYSICS_MODEL = "gaps"
@@ -71,7 +71,7 @@ def serve(
         spec = load_crane(crane)
         estimator = load_estimator(model, spec, rate)
     try:
-        store = SQLiteStore(db, [c.name for c in proto.CHANNELS], list(proto.VERDICT_FIELDS))
+        store = SQLiteStore(db, [c.name for c in proto.CHANNELS], list(VERDICT_COLUMNS))
     except StoreError as exc:
         fail(str(exc))
     try:

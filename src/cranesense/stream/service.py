@@ -33,6 +33,11 @@ from cranesense.stream import protocol as proto
 from cranesense.stream.session import Session
 
 Address = tuple[str, int]
+VERDICT_COLUMNS: tuple[str, ...] = (
+    *proto.VERDICT_FIELDS,
+    *(f"nominal_wheel_load_{w}" for w in WHEELS),
+)
+"""Value columns of a stored verdict: its indicators, the data age and the nominal loads."""
 DRAIN = 128
 """Datagrams read per wake-up before a batch is judged: bounds the wait of the first one."""
 
@@ -342,7 +347,11 @@ class CraneService:
                     verdict.value,
                     criteria,
                     self.estimator.version,
-                    {**indicators, "data_age": age},
+                    {
+                        **indicators,
+                        "data_age": age,
+                        **{f"nominal_wheel_load_{w}": v for w, v in (nominal or {}).items()},
+                    },
                     reasons,
                 )
             ]
