@@ -63,9 +63,13 @@ def test_with_values_copies_and_marks_override(crane):
         crane.with_values(trolley={"colour": "red"})
 
 
-def test_spec_hash_ignores_provenance(crane):
-    relabelled = crane.model_copy(update={"provenance": {}})
+def test_spec_hash_ignores_provenance_names_and_thresholds(crane):
+    relabelled = crane.model_copy(update={"provenance": {}, "name": "other"})
     assert relabelled.spec_hash() == crane.spec_hash()
+    stricter = crane.with_values(safety={"wheel_load_warning": 0.05})
+    assert stricter.spec_hash() == crane.spec_hash()
+    stiffer = crane.with_values(wheels={"frame_stiffness": 6e7})
+    assert stiffer.spec_hash() != crane.spec_hash()
 
 
 def preset_data(crane) -> dict:

@@ -146,6 +146,9 @@ class Environment(_Group):
     gravity: Annotated[float, _q("m/s^2", "gravitational acceleration", gt=0)] = 9.80665
 
 
+_NOT_PHYSICS = frozenset({"name", "description", "safety", "advisory"})
+
+
 class CraneSpec(_Group):
     """A gantry crane's parameter set.
 
@@ -170,8 +173,14 @@ class CraneSpec(_Group):
         return self.model_dump(mode="json", exclude={"provenance"})
 
     def spec_hash(self) -> str:
-        """SHA-256 of the values (not the provenance): identifies the physics a run used."""
-        text = json.dumps(self.values(), sort_keys=True)
+        """SHA-256 of the physical values: identifies the physics a run or a model used.
+
+        Names, descriptions, provenance and the judging thresholds (``safety`` and any
+        ``advisory`` group) are left out: changing a limit does not change a simulation, so
+        it must not invalidate datasets and trained models.
+        """
+        physical = {k: v for k, v in self.values().items() if k not in _NOT_PHYSICS}
+        text = json.dumps(physical, sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()
 
     def with_values(self, **groups: dict[str, Any]) -> CraneSpec:
