@@ -28,8 +28,12 @@ def load_estimator(model: str, crane: CraneSpec, rate: float) -> Estimator:
     if model == PHYSICS_MODEL:
         return RailGapEstimator(crane, sample_rate=rate)
     from cranesense.fusion.surrogate_estimator import SurrogateEstimator
+    from cranesense.surrogate import ArtifactError
 
-    return SurrogateEstimator.from_artifact(Path(model), crane)
+    try:
+        return SurrogateEstimator.from_artifact(Path(model), crane)
+    except ArtifactError as exc:
+        fail(f"--model {model}: {exc}")
 
 
 def serve(
