@@ -37,7 +37,13 @@ def test_verdict_round_trip():
         verdict=p.Verdict.DANGER,
         criteria=("wheel_load_alarm", "lift_off"),
         model_version=4,
-        indicators={"wheel_load_RR": 0.0, "lateral_offset": 0.004, "data_age": 0.02},
+        indicators={
+            "wheel_load_RR": 0.0,
+            "lateral_offset": 0.004,
+            "data_age": 0.02,
+            "max_trolley_torque": 6500.0,
+        },
+        flags=("stop_recommended", "wind_alarm"),
     )
     out = p.decode(p.encode_verdict(msg, KEY), KEY)
     assert isinstance(out, p.VerdictMessage)
@@ -46,6 +52,8 @@ def test_verdict_round_trip():
     assert out.indicators["wheel_load_RR"] == 0.0
     assert out.indicators["lateral_offset"] == pytest.approx(0.004)
     assert math.isnan(out.indicators["wheel_load_FL"])
+    assert out.indicators["max_trolley_torque"] == 6500.0
+    assert set(out.flags) == {"stop_recommended", "wind_alarm"}
 
 
 def test_largest_sample_fits_one_datagram():

@@ -99,9 +99,14 @@ VERDICT_FIELDS: tuple[str, ...] = (
     "lateral_offset",
     "vertical_lift",
     "data_age",
+    "max_trolley_torque",
+    "max_gantry_torque",
+    "max_speed",
 )
 _VERDICT_HEAD = struct.Struct("<BBHI")
-"""verdict, reserved, model version, criteria mask."""
+"""verdict, advice flags, model version, criteria mask."""
+ADVICE_FLAGS: tuple[str, ...] = ("stop_recommended", "wind_pre_alarm", "wind_alarm")
+"""Bits of the verdict's advice flags byte."""
 
 
 class Reason(enum.StrEnum):
@@ -142,6 +147,7 @@ class VerdictMessage:
     criteria: tuple[str, ...] = ()
     model_version: int = 0
     indicators: dict[str, float] = field(default_factory=dict)
+    flags: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -194,7 +200,8 @@ def encode_verdict(msg: VerdictMessage, key: bytes | None = None) -> bytes:
     for name in msg.criteria:
         mask |= 1 << CRITERIA.index(name)
     values = [float(msg.indicators.get(name, math.nan)) for name in VERDICT_FIELDS]
-    payload = _VERDICT_HEAD.pack(int(msg.verdict), 0, msg.model_version & 0xFFFF, mask)
+    flags = sum(1 << ADVICE_FLAGS.index(name) for name in set(msg.flags))
+    payload = _VERDICT_HEAD.pack(int(msg.verdict), flags, msg.model_version & 0xFFFF, mask)
     payload += struct.pack(f"<{len(values)}f", *values)
     return _frame(MessageType.VERDICT, msg.crane_id, msg.sequence, msg.timestamp, payload, key)
 
@@ -260,12 +267,17 @@ def _decode_verdict(
     n = len(VERDICT_FIELDS)
     if len(payload) != _VERDICT_HEAD.size + 4 * n:
         return Rejected(Reason.BAD_LENGTH, f"verdict payload of {len(payload)} bytes")
-    code, _, version, mask = _VERDICT_HEAD.unpack_from(payload)
+    code, flag_bits, version, mask = _VERDICT_HEAD.unpack_from(payload)
     if code not in Verdict._value2member_map_:
         return Rejected(Reason.OUT_OF_RANGE, f"verdict code {code}")
     if mask >> len(CRITERIA):
         return Rejected(Reason.OUT_OF_RANGE, f"criteria mask {mask:#x}")
+    if flag_bits >> len(ADVICE_FLAGS):
+        return Rejected(Reason.OUT_OF_RANGE, f"advice flags {flag_bits:#x}")
     values = struct.unpack_from(f"<{n}f", payload, _VERDICT_HEAD.size)
     criteria = tuple(name for i, name in enumerate(CRITERIA) if mask >> i & 1)
     indicators = {name: v for name, v in zip(VERDICT_FIELDS, values, strict=True)}
-    return VerdictMessage(crane_id, seq, timestamp, Verdict(code), criteria, version, indicators)
+    flags = tuple(name for i, name in enumerate(ADVICE_FLAGS) if flag_bits >> i & 1)
+    return VerdictMessage(
+        crane_id, seq, timestamp, Verdict(code), criteria, version, indicators, flags
+    )

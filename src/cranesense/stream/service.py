@@ -18,6 +18,7 @@ import time
 from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from aiohttp import web
@@ -33,6 +34,17 @@ from cranesense.stream import protocol as proto
 from cranesense.stream.session import Session
 
 Address = tuple[str, int]
+ADVICE_VALUES: tuple[str, ...] = ("max_trolley_torque", "max_gantry_torque", "max_speed")
+
+
+class Advising(Protocol):
+    """What the service asks of an operating advisor (see :mod:`cranesense.advisory`)."""
+
+    def update(self, crane_id: int, measured: dict, now: float) -> object: ...
+
+    def advice(self, crane_id: int) -> object | None: ...
+
+
 VERDICT_COLUMNS: tuple[str, ...] = (
     *proto.VERDICT_FIELDS,
     *(f"nominal_wheel_load_{w}" for w in WHEELS),
@@ -114,8 +126,10 @@ class CraneService:
         store: SQLiteStore,
         config: ServiceConfig | None = None,
         clock: Callable[[], float] = time.monotonic,
+        advisor: Advising | None = None,
     ) -> None:
         self.estimator = estimator
+        self.advisor = advisor
         self.crane = crane
         self.store = store
         self.config = config if config is not None else ServiceConfig()
@@ -323,6 +337,13 @@ class CraneService:
         now = self.clock()
         session = self.sessions[cid]
         age = max(0.0, now - session.received) if math.isfinite(session.received) else math.inf
+        advice = self._advise(cid, session)
+        advised = (
+            {k: math.nan if advice[k] is None else float(advice[k]) for k in ADVICE_VALUES}
+            if advice
+            else {}
+        )
+        flags = _advice_flags(advice)
         session.verdict = {
             "crane_id": cid,
             "verdict": verdict.value,
@@ -334,6 +355,7 @@ class CraneService:
             "data_age": age,
             "sensor_time": session.sensor_time,
             "issued": time.time(),
+            "advice": advice,
         }
         self.metrics.verdicts.labels(verdict.value).inc()
         if math.isfinite(received):
@@ -349,6 +371,7 @@ class CraneService:
                     self.estimator.version,
                     {
                         **indicators,
+                        **advised,
                         "data_age": age,
                         **{f"nominal_wheel_load_{w}": v for w, v in (nominal or {}).items()},
                     },
@@ -365,9 +388,25 @@ class CraneService:
                 proto.Verdict[verdict.value],
                 tuple(c for c in criteria if c in proto.CRITERIA),
                 self.estimator.version,
-                {**indicators, "data_age": age},
+                {**indicators, **advised, "data_age": age},
+                flags,
             )
             self._out.sendto(proto.encode_verdict(msg, self.config.key))
+
+    def _advise(self, cid: int, session: Session) -> dict | None:
+        """The advisor's latest advice for a crane, refreshed from its held values."""
+        if self.advisor is None:
+            return None
+        try:
+            if not session.stale and session.values:
+                self.advisor.update(cid, session.values, time.time())
+            advice = self.advisor.advice(cid)
+        except Exception as exc:  # advice must never stop the verdicts
+            self.store.add_event(EventRow(time.time(), cid, "advice_failed", {"error": str(exc)}))
+            return None
+        if advice is None:
+            return None
+        return advice.to_json()
 
     async def _watch_stale(self) -> None:
         limit = self.config.stale_after
@@ -475,6 +514,21 @@ class CraneService:
         return web.Response(
             body=generate_latest(self.metrics.registry), content_type="text/plain", charset="utf-8"
         )
+
+
+def _advice_flags(advice: dict | None) -> tuple[str, ...]:
+    """The verdict message's advice flags from the advice JSON."""
+    if not advice:
+        return ()
+    alarm = str(advice.get("wind_alarm", "normal"))
+    flags = []
+    if advice.get("stop_recommended"):
+        flags.append("stop_recommended")
+    if alarm in ("pre_alarm", "alarm"):
+        flags.append("wind_pre_alarm")
+    if alarm == "alarm":
+        flags.append("wind_alarm")
+    return tuple(flags)
 
 
 def _grow_receive_buffer(sock: socket.socket | None, size: int) -> None:
