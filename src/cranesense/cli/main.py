@@ -11,6 +11,7 @@ from typer._click.exceptions import ClickException, UsageError  # typer 0.29 ven
 from typer.core import TyperGroup
 
 from cranesense.cli import assess, demo, emulate, envelope, report, scenarios, serve, simulate
+from cranesense.cli import doe as doe_cli
 from cranesense.cli._common import USAGE_ERROR, print_error
 
 
@@ -63,6 +64,8 @@ app.command("envelope")(envelope.envelope)
 app.command("serve")(serve.serve)
 app.command("emulate")(emulate.emulate)
 app.command("report")(report.report)
+app.command("doe")(doe_cli.doe)
+app.command("doe-report")(doe_cli.doe_report)
 
 if __name__ == "__main__":  # pragma: no cover
     app()

@@ -20,13 +20,21 @@ def ramp_scenario(
     ramp: float = 3.0,
     rope_length: float = 12.0,
     output_rate: float = 50.0,
+    name: str | None = None,
+    description: str = "",
 ) -> Scenario:
     """Trolley from rest, torque 0 -> ``torque`` and mean wind 0.34 x -> ``wind_speed`` in
-    ``ramp`` seconds, then held (paper section 4: 0 -> 11,000 N*m, 9.2 -> 27 m/s)."""
+    ``ramp`` seconds, then held (paper section 4: 0 -> 11,000 N*m, 9.2 -> 27 m/s).
+
+    ``name`` defaults to ``ramp-<wind>-<torque>-<mass>``.
+    """
     ramp = min(ramp, duration)
     return parse_scenario(
         {
-            "name": f"ramp-{wind_speed:g}-{torque:g}-{payload_mass:g}",
+            "name": name
+            if name is not None
+            else f"ramp-{wind_speed:g}-{torque:g}-{payload_mass:g}",
+            "description": description,
             "duration": duration,
             "output_rate": output_rate,
             "seed": seed,
