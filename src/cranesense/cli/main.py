@@ -10,7 +10,17 @@ import typer
 from typer._click.exceptions import ClickException, UsageError  # typer 0.29 vendors click
 from typer.core import TyperGroup
 
-from cranesense.cli import assess, demo, emulate, envelope, report, scenarios, serve, simulate
+from cranesense.cli import (
+    advise,
+    assess,
+    demo,
+    emulate,
+    envelope,
+    report,
+    scenarios,
+    serve,
+    simulate,
+)
 from cranesense.cli import doe as doe_cli
 from cranesense.cli._common import USAGE_ERROR, print_error
 
@@ -66,6 +76,7 @@ app.command("emulate")(emulate.emulate)
 app.command("report")(report.report)
 app.command("doe")(doe_cli.doe)
 app.command("doe-report")(doe_cli.doe_report)
+app.command("advise")(advise.advise)
 
 if __name__ == "__main__":  # pragma: no cover
     app()

@@ -9,6 +9,7 @@ from typing import Annotated
 
 import typer
 
+from cranesense.advisory import Advisor
 from cranesense.cli._common import console, fail, user_errors
 from cranesense.cli._net import parse_address, read_key
 from cranesense.fusion import Estimator
@@ -59,6 +60,9 @@ def serve(
     stale_periods: Annotated[
         float, typer.Option("--stale-periods", help="Sample periods without data -> UNKNOWN.")
     ] = 3.0,
+    advice: Annotated[
+        bool, typer.Option("--advice/--no-advice", help="Publish torque and speed advice.")
+    ] = True,
 ) -> None:
     """Receive sensor datagrams, judge every crane, publish and store the verdicts."""
     config = ServiceConfig(
@@ -74,20 +78,25 @@ def serve(
     with user_errors():
         spec = load_crane(crane)
         estimator = load_estimator(model, spec, rate)
+        advisor = Advisor(spec) if advice else None
     try:
         store = SQLiteStore(db, [c.name for c in proto.CHANNELS], list(VERDICT_COLUMNS))
     except StoreError as exc:
         fail(str(exc))
     try:
-        asyncio.run(_run(estimator, spec, store, config))
+        asyncio.run(_run(estimator, spec, store, config, advisor))
     finally:
         store.close()
 
 
 async def _run(
-    estimator: Estimator, crane: CraneSpec, store: SQLiteStore, config: ServiceConfig
+    estimator: Estimator,
+    crane: CraneSpec,
+    store: SQLiteStore,
+    config: ServiceConfig,
+    advisor: Advisor | None,
 ) -> None:
-    service = CraneService(estimator, crane, store, config)
+    service = CraneService(estimator, crane, store, config, advisor=advisor)
     service.add_routes(lambda app: live.mount(app, service.snapshot, store))
     try:
         await service.start()

@@ -142,6 +142,55 @@ class SafetyLimits(_Group):
         return self
 
 
+class Advisory(_Group):
+    """Operating advice: the operators' wind alarm and the look-ahead that sizes torque and speed.
+
+    Optional in a crane file: a file without ``[advisory]`` gets these defaults.
+    """
+
+    pre_alarm_wind: Annotated[
+        float, _q("m/s", "wind speed that switches the pre-alarm on (empty reference load)", gt=0)
+    ] = 16.0
+    alarm_wind: Annotated[
+        float, _q("m/s", "in-service wind limit: the alarm, stop operation (reference load)", gt=0)
+    ] = 20.0
+    switch_on_delay: Annotated[
+        float, _q("s", "time above a threshold before the stage switches on", ge=0)
+    ] = 5.0
+    switch_off_delay: Annotated[
+        float, _q("s", "time below a threshold before the stage clears", ge=0)
+    ] = 60.0
+    reference_area_per_mass: Annotated[
+        float,
+        _q("m^2/kg", "wind area per hoisted mass the thresholds assume", gt=0),
+    ] = 1.2e-3
+    horizon: Annotated[float, _q("s", "look-ahead horizon of the advice", gt=0)] = 10.0
+    probability: Annotated[
+        float, _q("1", "share of gust realizations that must stay inside the limits", gt=0, le=1)
+    ] = 0.9
+    seeds: Annotated[int, _q("1", "gust realizations simulated per candidate", ge=1)] = 8
+    trolley_torque_max: Annotated[
+        float, _q("N*m", "largest total trolley drive torque the advice considers", gt=0)
+    ] = 13000.0
+    gantry_torque_max: Annotated[
+        float, _q("N*m", "largest total gantry drive torque the advice considers", gt=0)
+    ] = 60000.0
+    torque_ramp: Annotated[
+        float, _q("s", "time the drive takes to reach a commanded torque", gt=0)
+    ] = 1.0
+    turbulence: Literal["paper", "kaimal", "davenport"] = "kaimal"
+    window: Annotated[float, _q("s", "wind history the mean and gust statistics use", gt=0)] = 60.0
+    refresh: Annotated[float, _q("s", "shortest time between two advices of a crane", gt=0)] = 1.0
+
+    @model_validator(mode="after")
+    def _check(self) -> Advisory:
+        if self.alarm_wind <= self.pre_alarm_wind:
+            raise ValueError(
+                f"alarm_wind ({self.alarm_wind}) must exceed pre_alarm_wind ({self.pre_alarm_wind})"
+            )
+        return self
+
+
 class Environment(_Group):
     gravity: Annotated[float, _q("m/s^2", "gravitational acceleration", gt=0)] = 9.80665
 
@@ -166,6 +215,7 @@ class CraneSpec(_Group):
     aerodynamics: Aerodynamics
     safety: SafetyLimits
     environment: Environment = Environment()
+    advisory: Advisory = Advisory()
     provenance: dict[str, str] = Field(default_factory=dict)
 
     def values(self) -> dict[str, Any]:

@@ -44,6 +44,8 @@ class Advising(Protocol):
 
     def advice(self, crane_id: int) -> object | None: ...
 
+    def forget(self, crane_id: int) -> None: ...
+
 
 VERDICT_COLUMNS: tuple[str, ...] = (
     *proto.VERDICT_FIELDS,
@@ -399,7 +401,8 @@ class CraneService:
             return None
         try:
             if not session.stale and session.values:
-                self.advisor.update(cid, session.values, time.time())
+                # sensor time, so the wind alarm's delays replay the same way
+                self.advisor.update(cid, session.values, session.sensor_time)
             advice = self.advisor.advice(cid)
         except Exception as exc:  # advice must never stop the verdicts
             self.store.add_event(EventRow(time.time(), cid, "advice_failed", {"error": str(exc)}))
@@ -419,6 +422,8 @@ class CraneService:
                 if not session.stale and session.age(now) > limit:
                     session.stale = True
                     self.estimator.forget(cid)
+                    if self.advisor is not None:
+                        self.advisor.forget(cid)
                     age = session.age(now)
                     self._emit(
                         cid,

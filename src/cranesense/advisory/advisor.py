@@ -1,0 +1,305 @@
+"""Per-crane operating advice for the real-time service.
+
+``Advisor.update(crane_id, measured, now)`` takes every sample: the wind alarm sees each one,
+the crane's last minute of wind is kept, and at most once per ``refresh`` seconds a new
+:class:`Advice` comes back (else None). The torque and speed limits come from the precomputed
+:class:`~cranesense.advisory.table.AdviceTable` (the look-ahead on a grid; a look-ahead per crane
+and second would cost about a core per crane). Speeds m/s, torques N*m, masses kg, times s,
+angles rad.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cranesense.advisory.table import AdviceTable, Lookup, table_for
+from cranesense.advisory.wind_alarm import WindAlarm, WindAlarmState, load_dependent_factor
+from cranesense.spec import CraneSpec
+
+GUST_SECONDS = 3.0
+"""Running-mean length of the reported gust (crane practice: 3-second gusts)."""
+
+
+@dataclass(frozen=True)
+class Advice:
+    """How hard one crane may drive now.
+
+    ``max_*`` are zero when ``stop_recommended``; ``envelope_*`` keep what the physics alone
+    allows (for the move to the parking position). ``wind_limits`` are the pre-alarm and alarm
+    thresholds after the load-dependent reduction.
+    """
+
+    crane_id: int
+    time: float
+    max_trolley_torque: float
+    max_gantry_torque: float
+    max_speed: float
+    stop_recommended: bool
+    reasons: tuple[str, ...]
+    wind_alarm: WindAlarmState
+    wind_mean: float
+    wind_gust: float
+    gust_intensity: float
+    wind_direction: float
+    payload_mass: float
+    wind_limits: tuple[float, float]
+    envelope_trolley_torque: float
+    envelope_gantry_torque: float
+    envelope_speed: float
+    method: str = "table"
+
+    def to_json(self) -> dict:
+        """Plain JSON types; non-finite numbers become None."""
+        return {
+            "crane_id": self.crane_id,
+            "time": _num(self.time),
+            "max_trolley_torque": _num(self.max_trolley_torque),
+            "max_gantry_torque": _num(self.max_gantry_torque),
+            "max_speed": _num(self.max_speed),
+            "stop_recommended": self.stop_recommended,
+            "reasons": list(self.reasons),
+            "wind_alarm": self.wind_alarm.value,
+            "wind_mean": _num(self.wind_mean),
+            "wind_gust": _num(self.wind_gust),
+            "gust_intensity": _num(self.gust_intensity),
+            "wind_direction": _num(self.wind_direction),
+            "payload_mass": _num(self.payload_mass),
+            "wind_limits": {"pre_alarm": self.wind_limits[0], "alarm": self.wind_limits[1]},
+            "envelope": {
+                "max_trolley_torque": _num(self.envelope_trolley_torque),
+                "max_gantry_torque": _num(self.envelope_gantry_torque),
+                "max_speed": _num(self.envelope_speed),
+            },
+            "method": self.method,
+        }
+
+
+@dataclass
+class _Crane:
+    alarm: WindAlarm
+    times: deque[float] = field(default_factory=deque)
+    speeds: deque[float] = field(default_factory=deque)
+    cos: deque[float] = field(default_factory=deque)
+    sin: deque[float] = field(default_factory=deque)
+    last: float = -math.inf
+    advice: Advice | None = None
+
+
+class Advisor:
+    """Advice for every crane of one type.
+
+    Parameters
+    ----------
+    crane
+        The crane; thresholds from its ``[advisory]`` group.
+    table
+        Precomputed look-ahead advice; default the shipped one (or built, minutes), loaded
+        when first needed.
+    """
+
+    def __init__(self, crane: CraneSpec, table: AdviceTable | None = None) -> None:
+        self.crane = crane
+        self.settings = crane.advisory
+        self._table = table
+        self._cranes: dict[int, _Crane] = {}
+
+    @property
+    def table(self) -> AdviceTable:
+        """The advice table, loaded (or built) on first use."""
+        if self._table is None:
+            self._table = table_for(self.crane)
+        return self._table
+
+    def update(self, crane_id: int, measured: Mapping[str, float], now: float) -> Advice | None:
+        """Take one crane's latest measured channels at sensor time ``now``.
+
+        Uses ``wind_speed``, ``wind_direction`` and ``payload_mass`` (hoisted, beam included).
+        Returns a new :class:`Advice` at most once per ``refresh`` seconds, else None.
+        """
+        st = self._cranes.get(crane_id)
+        if st is None:
+            st = self._cranes[crane_id] = _Crane(WindAlarm.from_spec(self.settings))
+        hoisted = float(measured.get("payload_mass", self.crane.hoist.lifting_beam_mass))
+        factor = self.wind_factor(hoisted)
+        wind = float(measured.get("wind_speed", math.nan))
+        direction = float(measured.get("wind_direction", 0.0))
+        st.alarm.update(now, wind, factor)
+        if math.isfinite(wind) and math.isfinite(now) and (not st.times or now >= st.times[-1]):
+            st.times.append(now)
+            st.speeds.append(abs(wind))
+            st.cos.append(math.cos(direction))
+            st.sin.append(math.sin(direction))
+        while st.times and st.times[0] < now - self.settings.window:
+            st.times.popleft()
+            st.speeds.popleft()
+            st.cos.popleft()
+            st.sin.popleft()
+        if now - st.last < self.settings.refresh:
+            return None
+        st.last = now
+        st.advice = self._advise(crane_id, st, hoisted, factor, now)
+        return st.advice
+
+    def advice(self, crane_id: int) -> Advice | None:
+        """The last advice issued for a crane."""
+        st = self._cranes.get(crane_id)
+        return None if st is None else st.advice
+
+    def forget(self, crane_id: int) -> None:
+        """Drop a crane's wind history and alarm (e.g. when its data go stale)."""
+        self._cranes.pop(crane_id, None)
+
+    def wind_factor(self, hoisted_mass: float, area_ratio: float = 1.0) -> float:
+        """Load-dependent reduction of the wind thresholds for this hoisted mass.
+
+        ``area_ratio`` scales the crane's gate area (a different gate on the beam).
+        """
+        cr = self.crane
+        area = max(cr.hoist.lifting_beam_area_x, cr.hoist.lifting_beam_area_y)
+        if self._gate_mass(hoisted_mass) > 0.0:
+            area += area_ratio * max(cr.gate.area_x, cr.gate.area_y)
+        return load_dependent_factor(
+            hoisted_mass,
+            cr.aerodynamics.drag_coefficient_gate * area,
+            self.settings.reference_area_per_mass,
+        )
+
+    def _gate_mass(self, hoisted: float) -> float:
+        # a load pin reads the beam with noise: a gate hangs above 5% of the rated one
+        gate = hoisted - self.crane.hoist.lifting_beam_mass
+        return gate if gate > 0.05 * self.crane.gate.rated_mass else 0.0
+
+    def _advise(
+        self, crane_id: int, st: _Crane, hoisted: float, factor: float, now: float
+    ) -> Advice:
+        if not st.times:
+            limits = (self.settings.pre_alarm_wind * factor, self.settings.alarm_wind * factor)
+            return Advice(
+                crane_id, now, 0.0, 0.0, 0.0, True, ("no wind measurement",), st.alarm.state,
+                math.nan, math.nan, math.nan, math.nan, hoisted, limits, 0.0, 0.0, 0.0,
+            )  # fmt: skip
+        t = np.fromiter(st.times, float)
+        v = np.fromiter(st.speeds, float)
+        mean = float(v.mean())
+        # the horizon's recent mean too, so that a rising storm is not averaged away
+        recent = float(v[t >= now - self.settings.horizon].mean())
+        intensity = float(v.std() / mean) if mean > 1.0 else 0.0
+        direction = math.atan2(
+            float(np.fromiter(st.sin, float).mean()), float(np.fromiter(st.cos, float).mean())
+        )
+        return self.decide(
+            crane_id, now, st.alarm.state, mean, max(mean, recent), intensity, _gust(t, v),
+            direction, hoisted,
+        )  # fmt: skip
+
+    def advise_steady(
+        self,
+        wind_speed: float,
+        intensity: float,
+        direction: float,
+        hoisted_mass: float,
+        env: Lookup | None = None,
+        method: str = "table",
+        area_ratio: float = 1.0,
+    ) -> Advice:
+        """The advice after a steady wind of this mean and gustiness (the command line's).
+
+        The alarm stage is the one the steady mean exceeds (its delays have long passed);
+        ``area_ratio`` is the gate's wind area over the crane's gate.
+        """
+        factor = self.wind_factor(hoisted_mass, area_ratio)
+        s = self.settings
+        alarm = WindAlarmState.NORMAL
+        if wind_speed > s.alarm_wind * factor:
+            alarm = WindAlarmState.ALARM
+        elif wind_speed > s.pre_alarm_wind * factor:
+            alarm = WindAlarmState.PRE_ALARM
+        return self.decide(
+            0, 0.0, alarm, wind_speed, wind_speed, intensity, wind_speed, direction,
+            hoisted_mass, env, method, area_ratio,
+        )  # fmt: skip
+
+    def decide(
+        self,
+        crane_id: int,
+        now: float,
+        alarm: WindAlarmState,
+        mean: float,
+        wind: float,
+        intensity: float,
+        gust: float,
+        direction: float,
+        hoisted: float,
+        env: Lookup | None = None,
+        method: str = "table",
+        area_ratio: float = 1.0,
+    ) -> Advice:
+        """Combine the alarm and the envelope (``env``, default the table at ``wind``)."""
+        factor = self.wind_factor(hoisted, area_ratio)
+        s = self.settings
+        limits = (s.pre_alarm_wind * factor, s.alarm_wind * factor)
+        if env is None:
+            gate = self._gate_mass(hoisted)
+            env = self.table.lookup(wind, intensity, direction, gate, area_ratio if gate else 1.0)
+        reasons: list[str] = []
+        if alarm is WindAlarmState.ALARM:
+            load = f", load-dependent: {factor:.2f} x {s.alarm_wind:g} m/s" if factor < 1 else ""
+            reasons.append(
+                f"wind alarm: wind above {limits[1]:.1f} m/s for {s.switch_on_delay:g} s{load}"
+            )
+        elif alarm is WindAlarmState.PRE_ALARM:
+            reasons.append(f"wind pre-alarm: wind above {limits[0]:.1f} m/s")
+        if env.beyond is not None:
+            reasons.append(f"no advice: {env.beyond}")
+        elif not env.safe_at_rest:
+            reasons.append(
+                "look-ahead: a safety indicator leaves its WARNING limit even at rest "
+                f"(mean wind {wind:.1f} m/s, gusts {intensity:.0%})"
+            )
+        elif env.max_trolley_torque <= 0.0 or env.max_gantry_torque <= 0.0:
+            reasons.append("look-ahead: no drive torque keeps the indicators inside the limits")
+        elif env.max_speed <= 0.0:
+            reasons.append("look-ahead: no travel speed from which a stop keeps them inside")
+        stop = (
+            alarm is WindAlarmState.ALARM
+            or env.beyond is not None
+            or not env.safe_at_rest
+            or min(env.max_trolley_torque, env.max_gantry_torque, env.max_speed) <= 0.0
+        )
+        return Advice(
+            crane_id=crane_id,
+            time=now,
+            max_trolley_torque=0.0 if stop else env.max_trolley_torque,
+            max_gantry_torque=0.0 if stop else env.max_gantry_torque,
+            max_speed=0.0 if stop else env.max_speed,
+            stop_recommended=stop,
+            reasons=tuple(reasons),
+            wind_alarm=alarm,
+            wind_mean=mean,
+            wind_gust=gust,
+            gust_intensity=intensity,
+            wind_direction=direction,
+            payload_mass=hoisted,
+            wind_limits=limits,
+            envelope_trolley_torque=env.max_trolley_torque,
+            envelope_gantry_torque=env.max_gantry_torque,
+            envelope_speed=env.max_speed,
+            method=method,
+        )
+
+
+def _gust(t: np.ndarray, v: np.ndarray) -> float:
+    """Highest ``GUST_SECONDS`` running mean of the samples."""
+    csum = np.concatenate([[0.0], np.cumsum(v)])
+    start = np.searchsorted(t, t - GUST_SECONDS, side="left")
+    idx = np.arange(v.size)
+    return float(np.max((csum[idx + 1] - csum[start]) / (idx + 1 - start)))
+
+
+def _num(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
