@@ -186,3 +186,47 @@ def test_failed_model_and_missing_channel_give_unknown(tmp_path, crane, runs):
     assert "model_failed" in one[0]["criteria"]
     assert two and all(v["verdict"] == "UNKNOWN" for v in two)
     assert "rail_gap_FL" in two[0]["reasons"]
+
+
+def test_advice_is_published_with_the_verdicts(tmp_path, crane):
+    from cranesense.advisory import Advisor
+
+    hazard = plant_channels(load_scenario("paper-hazard"))
+
+    async def main():
+        loop = asyncio.get_running_loop()
+        transport, collector = await loop.create_datagram_endpoint(
+            Collector, local_addr=(LOOPBACK, 0)
+        )
+        store = SQLiteStore(
+            tmp_path / "a.db", [c.name for c in proto.CHANNELS], list(VERDICT_COLUMNS)
+        )
+        service = CraneService(
+            RailGapEstimator(crane),
+            crane,
+            store,
+            ServiceConfig(
+                listen=(LOOPBACK, 0),
+                http=(LOOPBACK, 0),
+                stale_periods=30.0,
+                verdict_to=transport.get_extra_info("sockname")[:2],
+            ),
+            advisor=Advisor(crane),
+        )
+        await service.start()
+        try:
+            await Emulator(hazard, crane_ids=[3]).play(service.listen_address, FAST)
+            _, card = await get_json(service, "/cranes/3")
+        finally:
+            await stop(service, store, transport)
+        return card, collector
+
+    card, collector = asyncio.run(main())
+    advice = card["advice"]
+    assert advice["stop_recommended"] is True  # 27 m/s is beyond the wind alarm
+    assert advice["wind_alarm"] == "alarm"
+    assert any("wind" in r for r in advice["reasons"])
+    verdicts = [m for m in collector.messages if isinstance(m, proto.VerdictMessage)]
+    assert "stop_recommended" in verdicts[-1].flags
+    assert verdicts[0].flags == ()  # calm air at the start: no alarm yet
+    assert np.isfinite(verdicts[-1].indicators["max_trolley_torque"])
