@@ -21,6 +21,8 @@ from cranesense.spec import CraneSpec, Scenario, crane_presets, load_crane, load
 
 PROGRESS_MIN_DURATION = 60.0
 """Simulated duration [s] from which a progress bar is shown (if ``simulate`` reports)."""
+MODELS: tuple[str, ...] = ("reduced", "prototype")
+"""``--model`` values: the reduced-order model, or the MuJoCo digital prototype."""
 
 
 def simulate(
@@ -38,14 +40,25 @@ def simulate(
         Path | None,
         typer.Option("--out", metavar="RUN.parquet", help="Run file; default <scenario>.parquet."),
     ] = None,
+    model: Annotated[
+        str,
+        typer.Option(
+            "--model",
+            metavar="|".join(MODELS),
+            help="The reduced-order model (default) or the MuJoCo digital prototype; both "
+            "write the same columns.",
+        ),
+    ] = "reduced",
 ) -> None:
     """Simulate a scenario and write the run as Parquet."""
+    if model not in MODELS:
+        fail(f"--model {model!r}: unknown model (one of {', '.join(MODELS)})")
     with user_errors():
         sc = load_scenario(scenario)
         spec = resolve_crane(sc, crane, scenario)
         target = out if out is not None else Path(f"{safe_name(sc.name)}.parquet")
         ensure_folder(target.parent)
-        result, wall = run_scenario(sc, spec)
+        result, wall = run_scenario(sc, spec, model)
         runfile.save_result(target, result)
     n = len(result.time)
     factor = sc.duration / wall if wall > 0 else float("inf")
@@ -78,9 +91,16 @@ def resolve_crane(sc: Scenario, crane: str | None, scenario_arg: str) -> CraneSp
     return load_crane(sc.crane)
 
 
-def run_scenario(sc: Scenario, crane: CraneSpec) -> tuple[RunResult, float]:
-    """Simulate `sc` on `crane`, with a progress bar for long runs; returns (result, wall s)."""
-    simulate_fn = simulation.simulate
+def run_scenario(sc: Scenario, crane: CraneSpec, model: str = "reduced") -> tuple[RunResult, float]:
+    """Simulate `sc` on `crane` with `model`, with a progress bar for long runs.
+
+    Returns (result, wall s).
+    """
+    simulate_fn: Callable[..., RunResult] = simulation.simulate
+    if model == "prototype":
+        from cranesense import prototype  # MuJoCo loads only when asked for
+
+        simulate_fn = prototype.simulate
     show = sc.duration >= PROGRESS_MIN_DURATION and accepts_progress(simulate_fn)
     with progress_bar(show, f"simulating {sc.name}") as report:
         kwargs = {"progress": report} if report is not None else {}

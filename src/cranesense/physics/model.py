@@ -147,18 +147,25 @@ def evaluate(
     )
     ex, ey, ez = rope_direction(s[TH], s[PH], variant)
 
-    # rail forces on the trolley body: longitudinal from its Newton law (drive or brake),
-    # lateral from friction (Dahl), damping and the flanges
-    f_rx = m_t * x_dd - f_tx - tension * ex
+    # rail forces on the trolley body. They act at rail level while the inertia sits at the
+    # centre of mass, HC higher: the body pitches and rolls about the rail contacts. Along
+    # the rails the force follows from the trolley's Newton law (drive or brake); across
+    # them from friction (Dahl, with structural damping on the elastic deflection only, as
+    # in the LuGre model) and the flanges.
+    f_rx0 = m_t * x_dd - f_tx - tension * ex  # the rail force without the pitch inertia
     slip_limit = p[MU_LAT] * sum_n
-    friction = min(max(s[FLAT], -slip_limit), slip_limit)
-    f_ry = -friction - p[C_LAT] * s[SD] + flange_force(s[S], s[SD], p[CLR], p[K_F], p[C_F])
+    d_flat = dahl_rate(s[FLAT], s[SD], p[K_LAT], slip_limit)
+    friction = min(max(s[FLAT], -slip_limit), slip_limit) + p[C_LAT] * d_flat / p[K_LAT]
+    f_ry = -friction + flange_force(s[S], s[SD], p[CLR], p[K_F], p[C_F])
 
-    q_p = p[HC] * f_rx + p[XS_REL] * tension * ez - p[HS_REL] * tension * ex - p[HCP_REL] * f_tx
+    q_p = p[XS_REL] * tension * ez - p[HS_REL] * tension * ex - p[HCP_REL] * f_tx
     q_r = p[HC] * f_ry + p[YS_REL] * tension * ez - p[HS_REL] * tension * ey - p[HCP_REL] * f_ty
     for i in range(4):
         q_p += p[WX0 + i] * loads[i]
         q_r += p[WY0 + i] * loads[i]
+    # pitch: I p'' = q_p + HC f_rx with f_rx = f_rx0 - m_t HC p'' (the CoM's x lags by HC p)
+    pitch_dd = (q_p + p[HC] * f_rx0) / (p[I_PITCH] + m_t * p[HC] * p[HC])
+    roll_dd = q_r / p[I_ROLL]
     f_z = sum_n - m_t * g + tension * ez
 
     ds[X] = s[XD]
@@ -173,12 +180,13 @@ def evaluate(
     ds[W] = s[WD]
     ds[WD] = f_z / m_t
     ds[PITCH] = s[PITCHD]
-    ds[PITCHD] = q_p / p[I_PITCH]
+    ds[PITCHD] = pitch_dd
     ds[ROLL] = s[ROLLD]
-    ds[ROLLD] = q_r / p[I_ROLL]
+    ds[ROLLD] = roll_dd
     ds[S] = s[SD]
-    ds[SD] = (f_ry + f_ty + tension * ey) / m_t - y_dd
-    ds[FLAT] = dahl_rate(s[FLAT], s[SD], p[K_LAT], slip_limit)
+    # s is the rail-level point: the CoM moves by s - HC roll
+    ds[SD] = (f_ry + f_ty + tension * ey) / m_t - y_dd + p[HC] * roll_dd
+    ds[FLAT] = d_flat
 
     if with_channels:
         # seated reference: the body on all four wheels under the current vertical loads

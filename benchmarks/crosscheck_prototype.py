@@ -1,0 +1,226 @@
+"""Cross-check of the reduced-order model against the MuJoCo prototype, full length.
+
+Runs the six cross-check scenarios (:func:`cranesense.prototype.crosscheck.crosscheck_scenarios`)
+on both models and prints the agreement table of ``docs/validation.md``: per wheel the RMS
+wheel-load difference relative to its nominal load (outside impact transients), the lateral
+offset and swing differences, for the prototype as built and for two variants that remove one
+piece of physics the reduced model lacks each (the gate's own rotational inertia, the rope's
+elasticity). Then the contact-impedance study: heave frequency and landing impact for several
+``impedance`` values against the reduced model's spring. Writes one figure per scenario
+(wheel loads of both models, same axes) to ``docs/figures/crosscheck-<scenario>.png``.
+
+Run: ``python benchmarks/crosscheck_prototype.py [--figures docs/figures]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from cranesense.physics.integrators import RK4
+from cranesense.physics.model import CHANNELS, W
+from cranesense.physics.simulation import INPUT_STEP, RunResult, build
+from cranesense.physics.simulation import simulate_batch as simulate_reduced
+from cranesense.prototype import PrototypeOptions, simulate_batch
+from cranesense.prototype.crosscheck import Agreement, agreement, crosscheck_scenarios
+from cranesense.prototype.model import PrototypeModel
+from cranesense.prototype.simulation import run_models
+from cranesense.spec import WHEELS, load_crane, load_scenario, parse_scenario
+
+VARIANTS = {
+    "prototype": PrototypeOptions(),
+    "point gate": PrototypeOptions(point_payload=True),
+    "point gate, rigid rope": PrototypeOptions(point_payload=True, rope_rigidity=1e12),
+}
+
+
+def table(rows: list[tuple[str, Agreement]]) -> str:
+    head = (
+        "| scenario | prototype variant | FL | FR | RL | RR | worst sample | transients "
+        "| lateral offset | theta | phi |\n"
+        "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"
+    )
+    lines = [head]
+    for variant, a in rows:
+        wheels = " | ".join(f"{100 * a.wheel_load[w]:.2f}%" for w in WHEELS)
+        worst = 100 * max(a.wheel_load_max.values())
+        lines.append(
+            f"| {a.scenario} | {variant} | {wheels} | {worst:.1f}% | {100 * a.transient:.0f}% "
+            f"| {1e3 * a.lateral_offset:.3f} mm | {a.theta:.4f} | {a.phi:.4f} |"
+        )
+    return "\n".join(lines)
+
+
+def figure(reduced: RunResult, proto: RunResult, out: Path) -> None:
+    fig, axes = plt.subplots(3, 2, figsize=(11, 8.5), sharex=True, constrained_layout=True)
+    t = reduced.time
+    for ax, w in zip(axes.flat[:4], WHEELS, strict=True):
+        name = f"wheel_load_{w}"
+        ax.plot(t, reduced[name] / 1e3, color="tab:blue", lw=1.6, label="reduced-order model")
+        ax.plot(t, proto[name] / 1e3, color="tab:orange", lw=0.9, label="MuJoCo prototype")
+        nominal = reduced.nominal_wheel_load[w] / 1e3
+        low, high = ax.get_ylim()
+        if low <= nominal <= high:
+            ax.axhline(nominal, color="0.6", lw=0.6, ls="--")
+        ax.set_ylabel(f"wheel load {w} [kN]")
+    axes[0, 0].legend(loc="best", fontsize=8)
+    ax = axes[2, 0]
+    ax.plot(t, reduced["lateral_offset"] * 1e3, color="tab:blue", lw=1.6)
+    ax.plot(t, proto["lateral_offset"] * 1e3, color="tab:orange", lw=0.9)
+    ax.set_ylabel("lateral offset [mm]")
+    low, high = ax.get_ylim()
+    if high - low < 0.1:  # a constant offset shows as constant, not as rounding noise
+        middle = 0.5 * (low + high)
+        ax.set_ylim(middle - 0.05, middle + 0.05)
+    ax = axes[2, 1]
+    for angle, style in (("theta", "-"), ("phi", ":")):
+        ax.plot(t, np.degrees(reduced[angle]), color="tab:blue", lw=1.6, ls=style)
+        ax.plot(t, np.degrees(proto[angle]), color="tab:orange", lw=0.9, ls=style)
+    ax.set_ylabel("swing theta (solid), phi (dotted) [deg]")
+    for ax in axes[2]:
+        ax.set_xlabel("time [s]")
+    for ax in axes.flat:
+        ax.grid(alpha=0.3)
+    fig.suptitle(f"{reduced.scenario.name}: {reduced.scenario.description}", fontsize=10)
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+
+
+def _crossings(t: np.ndarray, x: np.ndarray) -> float:
+    x = x - x.mean()
+    up = np.flatnonzero((x[:-1] < 0) & (x[1:] >= 0))
+    at = t[up] - x[up] * (t[up + 1] - t[up]) / (x[up + 1] - x[up])
+    return float(1.0 / np.mean(np.diff(at)))
+
+
+def impedance_study() -> str:
+    """Trolley dropped 0.5 mm onto its rails, 20 t gate hanging: heave and landing peak."""
+    crane = load_crane()
+    sc = parse_scenario(
+        {
+            "name": "drop",
+            "duration": 0.6,
+            "output_rate": 1000.0,
+            "payload": {"mass": 20000.0, "rope_length": 12.0},
+            "trolley": {"brake": True},
+            "gantry": {"brake": True},
+        }
+    )
+    nominal = build(crane, sc).nominal_wheel_load["FL"]
+    lines = [
+        "| model | impedance d | added mass | heave frequency | landing peak / nominal |",
+        "| --- | ---: | ---: | ---: | ---: |",
+    ]
+    setup = build(crane, sc)
+    y0 = setup.state0.copy()
+    y0[W] += 5e-4
+    out, _ = RK4(dt=1e-4).integrate(
+        y0[None], setup.params[None], setup.inputs[None], INPUT_STEP, sc.duration, 1000.0
+    )
+    t = out[0, :, 0]
+    load = out[0, :, CHANNELS.index("wheel_load_FL")]
+    gap = out[0, :, CHANNELS.index("rail_gap_FL")]
+    late = t > 0.2
+    lines.append(
+        f"| reduced (spring) | - | - | {_crossings(t[late], gap[late]):.2f} Hz "
+        f"| {load.max() / nominal:.3f} |"
+    )
+    for d in (0.02, 0.05, 0.1, 0.5, 0.9):
+        # a soft rope: the gate hangs on a constant pull, as on the reduced model's rope
+        pm = PrototypeModel(crane, sc, PrototypeOptions(impedance=d, rope_rigidity=1e5))
+        pm.state0[1 + pm.qadr["trolley_z"]] += 5e-4
+        r = run_models([pm])[0]
+        late = r.time > 0.2
+        lines.append(
+            f"| prototype | {d:g} | {pm.added_mass().sum():,.0f} kg "
+            f"| {_crossings(r.time[late], r['rail_gap_FL'][late]):.2f} Hz "
+            f"| {r['wheel_load_FL'].max() / nominal:.3f} |"
+        )
+    return "\n".join(lines)
+
+
+def flange_study() -> str:
+    """A 29 deg sideways swing, frictionless rails: the trolley slams into its flanges.
+
+    The ringing after the impact against the lateral-roll modes of the trolley on its flange
+    and wheel springs: the rigid body's (mass matrix with the centre of mass 1 m above the
+    rails) and the reduced model's equations' (diagonal mass matrix).
+    """
+    crane = load_crane().with_values(trolley={"lateral_friction": 0.0})
+    sc = load_scenario("calm").replace(
+        name="flange-impact",
+        duration=0.6,
+        output_rate=2000.0,
+        payload={"phi0": 0.5, "theta0": 0.3},
+        trolley={"brake": True},
+    )
+    tr = crane.trolley
+    m, inertia, h = tr.mass, tr.inertia_roll, tr.cm_height
+    k_side = crane.wheels.flange_stiffness
+    k_roll = 4 * crane.wheels.stiffness * (tr.rail_gauge / 2.0) ** 2
+    rigid = np.linalg.eigvals(
+        np.linalg.solve([[m, -m * h], [-m * h, inertia + m * h * h]], np.diag([k_side, k_roll]))
+    )
+    reduced_eqs = np.linalg.eigvals(
+        np.linalg.solve(np.diag([m, inertia]), [[k_side, 0.0], [h * k_side, k_roll]])
+    )
+    lines = [
+        "| | lateral-roll modes (flange engaged) | roll ringing after impact | roll peak-to-peak "
+        "| FL load range |",
+        "| --- | ---: | ---: | ---: | ---: |",
+    ]
+    runs = {
+        "reduced model": (simulate_reduced([sc], crane)[0], reduced_eqs, "its equations"),
+        "prototype": (simulate_batch([sc], crane)[0], rigid, "rigid body"),
+    }
+    for label, (r, modes, source) in runs.items():
+        window = (r.time > 0.12) & (r.time < 0.45)
+        roll = r["roll"][window] - r["roll"][window].mean()
+        f = np.fft.rfftfreq(roll.size, r.time[1] - r.time[0])
+        peak = f[1:][np.argmax(np.abs(np.fft.rfft(roll * np.hanning(roll.size)))[1:])]
+        hz = np.sort(np.sqrt(np.real(modes))) / (2 * np.pi)
+        load = r["wheel_load_FL"][window] / 1e3
+        lines.append(
+            f"| {label} | {hz[0]:.1f} / {hz[1]:.1f} Hz ({source}) "
+            f"| {peak:.1f} Hz | {np.ptp(r['roll'][window]):.2e} rad "
+            f"| {load.min():.0f}-{load.max():.0f} kN |"
+        )
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--figures", type=Path, default=Path("docs/figures"))
+    args = ap.parse_args()
+    crane = load_crane()
+    scenarios = crosscheck_scenarios()
+    reduced = simulate_reduced(scenarios, crane)
+    rows: list[tuple[str, Agreement]] = []
+    runs = {}
+    for variant, options in VARIANTS.items():
+        proto = simulate_batch(scenarios, crane, threads=2, options=options)
+        runs[variant] = proto
+        rows += [(variant, agreement(r, p)) for r, p in zip(reduced, proto, strict=True)]
+    rows.sort(key=lambda row: [s.name for s in scenarios].index(row[1].scenario))
+    print("RMS wheel-load difference relative to nominal, outside impact transients;")
+    print("worst sample: largest single difference, every sample included.\n")
+    print(table(rows))
+    print("\nContact impedance: trolley dropped 0.5 mm onto its rails with the 20 t gate.\n")
+    print(impedance_study())
+    print("\nFlange impact: 29 deg sideways swing on frictionless rails.\n")
+    print(flange_study())
+    args.figures.mkdir(parents=True, exist_ok=True)
+    for r, p in zip(reduced, runs["prototype"], strict=True):
+        path = args.figures / f"crosscheck-{r.scenario.name}.png"
+        figure(r, p, path)
+        print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()

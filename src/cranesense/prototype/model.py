@@ -1,0 +1,384 @@
+"""One (crane, scenario) pair as a compiled, calibrated MuJoCo model with its inputs.
+
+The inputs (drive torques, hoist speed, the gusty wind) are the reduced model's own input table
+(:func:`cranesense.physics.simulation.build`), so that both models see the same gusts.
+
+Contact calibration. A contact with the direct ``solref = (-S, -B)`` and a constant impedance
+``d`` obeys ``f = (a_ref - a) / R`` with ``a_ref = -(B v + S r) / d`` and
+``R = (1 - d) / d * diagA`` (``diagA`` MuJoCo's effective inverse mass, from the model's initial
+configuration, whatever the pose). At rest that is a spring of stiffness ``S / (d R)``; moving,
+a spring-damper ``S / (d R)``, ``B / (d R)`` plus an added mass ``1 / R`` along the normal.
+``S`` and ``B`` are therefore set from the ``R`` MuJoCo computes, so that every wheel has the
+spec's stiffness and the reduced model's damping, and every flange guide a quarter of the
+flange's. The added mass is the price of the constraint's implicitness: it lowers the heave and
+pitch frequencies by ``sqrt(m / (m + sum(1 / R)))`` and with them the peaks of landing impacts
+(:attr:`PrototypeOptions.impedance`).
+
+Why the wheel-rail contacts are frictionless. MuJoCo's friction rows have no position term:
+below the friction limit a contact creeps, and the creep is small only if the rows are stiff.
+Stiff rows, though, make a *sliding* contact (a skidding wheel, a wheel landing with slip) push
+harder than its penetration, by up to 30% of the load measured here at 2.5 m/s of slip, which
+lifts wheels; soft rows let the trolley coast over its wheels for half a second. So rolling is
+an equality (wheel angle = travel / r) through which the drives' torque reaches the rails,
+limited to each driven wheel's adhesion ``mu N r`` by the drive itself (the reduced model's
+traction clip), and each wheel's lateral friction is a dry-friction constraint on its lateral
+motion that saturates at ``mu_lat N``, behind the wheel's lateral spring: the reduced model's
+elastic-then-sliding lateral friction.
+
+SI units: m, s, kg, N, N*m, rad.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from cranesense.physics import model as rm
+from cranesense.physics.simulation import INPUT_STEP, Setup, build
+from cranesense.prototype.mjcf import generate_mjcf, payload_geometry
+from cranesense.prototype.options import PrototypeOptions
+from cranesense.spec import WHEELS, CraneSpec, Scenario
+
+SPEED_BAND = 0.02
+"""Overspeed, as a fraction of the rated speed, over which the inverter takes all torque back
+(the reduced model's :func:`~cranesense.physics.model.drive_torque`)."""
+FEEDBACK_STEPS = 20
+"""Steps between two feedbacks of the motion (wind, adhesion and friction limits): a run is
+stepped in chunks of this many steps (:mod:`cranesense.prototype.simulation`)."""
+MAX_ROPE_OMEGA_DT = 0.5
+"""Cap on the payload's bounce frequency times the step: the rope's stiffness is explicit."""
+STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS.value
+CONTROL_SPEC = mujoco.mjtState.mjSTATE_CTRL.value | mujoco.mjtState.mjSTATE_XFRC_APPLIED.value
+
+
+class CalibrationError(RuntimeError):
+    """The contact calibration found an unexpected contact layout."""
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """What the contacts were calibrated to, and MuJoCo's regularisers ``R`` they came from.
+
+    Stiffness [N/m] and damping [N*s/m] per wheel and per flange guide.
+    """
+
+    wheel_stiffness: float
+    wheel_damping: float
+    flange_stiffness: float
+    flange_damping: float
+    wheel_R: np.ndarray
+    flange_R: np.ndarray
+
+
+class PrototypeModel:
+    """A scenario on a crane as a MuJoCo model: generated, compiled, calibrated, seated.
+
+    Parameters
+    ----------
+    crane, scenario
+        What to model.
+    options
+        Prototype settings; default :class:`PrototypeOptions`.
+
+    Attributes
+    ----------
+    model
+        The compiled ``MjModel``, its contacts calibrated; :meth:`set_chunk` edits the
+        drive, friction and winch settings as the run goes.
+    state0
+        The ``mjSTATE_FULLPHYSICS`` state at t = 0: seated on the wheels, the rope stretched.
+    dt, steps_per_sample
+        The step actually used [s] and the steps per output sample.
+    """
+
+    def __init__(
+        self, crane: CraneSpec, scenario: Scenario, options: PrototypeOptions | None = None
+    ) -> None:
+        self.crane = crane
+        self.scenario = scenario
+        self.options = options if options is not None else PrototypeOptions()
+        self.setup: Setup = build(crane, scenario)
+        self.payload = payload_geometry(crane, scenario)
+        self.xml = generate_mjcf(crane, scenario, self.options)
+        self.model = mujoco.MjModel.from_xml_string(self.xml)
+        m = self.model
+        self.qadr = {m.joint(j).name: int(m.jnt_qposadr[j]) for j in range(m.njnt)}
+        self.vadr = {m.joint(j).name: int(m.jnt_dofadr[j]) for j in range(m.njnt)}
+        self.sensor = {
+            m.sensor(i).name: slice(int(m.sensor_adr[i]), int(m.sensor_adr[i] + m.sensor_dim[i]))
+            for i in range(m.nsensor)
+        }
+        self.drives = [m.actuator(f"drive_{w}").id for w in crane.trolley.driven_wheels]
+        self.gantry_drive = m.actuator("gantry_drive").id
+        self.winch = m.actuator("winch").id
+        self.grips = [m.tendon(f"grip_{w}").id for w in WHEELS]
+        self.body = {name: m.body(name).id for name in ("trolley", "payload", "gantry")}
+        self.nstate = mujoco.mj_stateSize(m, STATE_SPEC)
+        self.ncontrol = mujoco.mj_stateSize(m, CONTROL_SPEC)
+        rate = scenario.output_rate
+        self.steps_per_sample = max(1, math.ceil(1.0 / (rate * self.options.timestep) - 1e-9))
+        self.dt = 1.0 / (rate * self.steps_per_sample)
+        m.opt.timestep = self.dt
+        self._rope_k = self.rope_stiffness(scenario.payload.rope_length)
+        self._inputs()
+        self._step_tables()
+        self.state0 = self._seated_state()
+        self.calibration = self._calibrate()
+
+    # ------------------------------------------------------------------ inputs
+
+    def _inputs(self) -> None:
+        p, u = self.setup.params, self.setup.inputs
+        self.t_in = np.arange(u.shape[1]) * INPUT_STEP
+        # rope length from the hoist speed, held at the sheave as the reduced model does
+        speed = u[rm.U_HOIST_SPEED].copy()
+        length = np.empty_like(speed)
+        length[0] = self.scenario.payload.rope_length
+        for k in range(1, speed.size):
+            if length[k - 1] <= p[rm.L_MIN] and speed[k - 1] < 0.0:
+                speed[k - 1] = 0.0
+            step = 0.5 * (speed[k - 1] + speed[k]) * INPUT_STEP
+            length[k] = max(length[k - 1] + step, min(p[rm.L_MIN], length[k - 1]))
+        self.rope_table = length
+        self.hoist_table = speed
+        # a braked carriage is not driven (its torque has no effect in the reduced model)
+        brake_t, brake_g = self.scenario.trolley.brake, self.scenario.gantry.brake
+        self.torque_table = np.where(brake_t, 0.0, u[rm.U_TROLLEY_TORQUE])
+        self.gantry_table = np.where(brake_g, 0.0, u[rm.U_GANTRY_TORQUE])
+        self.wind_table = u[rm.U_WIND] * p[rm.WFACTOR]
+
+    def interp(self, table: np.ndarray, t: np.ndarray | float) -> np.ndarray:
+        """An input table at time(s) ``t`` (linear, held at the ends)."""
+        return np.interp(t, self.t_in, table)
+
+    def rope_stiffness(self, length: float) -> float:
+        """Axial stiffness of the rope at ``length`` [N/m]: ``EA / l``, within the step's cap."""
+        cap = self.payload.mass * (MAX_ROPE_OMEGA_DT / self.dt) ** 2
+        return min(self.options.rope_rigidity / max(length, 0.1), cap)
+
+    # ------------------------------------------------------------------ state
+
+    def _seated_state(self) -> np.ndarray:
+        sc, tr, m = self.scenario, self.crane.trolley, self.model
+        w, pitch, roll = self.setup.state0[[rm.W, rm.PITCH, rm.ROLL]]
+        data = mujoco.MjData(m)
+        q, v = self.qadr, self.vadr
+        data.qpos[q["gantry_y"]] = sc.gantry.position0
+        data.qpos[q["trolley_x"]] = sc.trolley.position0
+        # the reduced model's heave is the centre of mass's; the joints sit at rail level
+        data.qpos[q["trolley_z"]] = w - tr.cm_offset_x * pitch - tr.cm_offset_y * roll
+        data.qpos[q["trolley_pitch"]] = pitch
+        data.qpos[q["trolley_roll"]] = roll
+        # the swing angles are the rope's in the world; the Cardan sits on the tilted trolley
+        data.qpos[q["swing_theta"]] = sc.payload.theta0 - pitch
+        data.qpos[q["swing_phi"]] = sc.payload.phi0 - roll
+        data.qvel[v["gantry_y"]] = sc.gantry.speed0
+        data.qvel[v["trolley_x"]] = sc.trolley.speed0
+        for wheel in WHEELS:
+            data.qvel[v[f"wheel_{wheel}"]] = sc.trolley.speed0 / tr.wheel_radius
+        data.qvel[v["swing_theta"]] = sc.payload.theta_rate0
+        data.qvel[v["swing_phi"]] = sc.payload.phi_rate0
+        # the rope stretched by the tension it starts with, the reduced model's at t = 0 (the
+        # winch's target assumes the hanging weight; a swinging load pulling a free trolley
+        # hangs on less, and would otherwise start bouncing)
+        p, u = self.setup.params, self.setup.inputs
+        rate, channels = np.empty(rm.NSTATE), np.empty(rm.NCHANNEL)
+        rm.evaluate(0.0, self.setup.state0, p, u, INPUT_STEP, rate, channels, True)
+        tension = channels[rm.CHANNELS.index("rope_tension")]
+        data.qpos[q["rope_length"]] = (tension - self.payload.mass * p[rm.GRAV]) / self._rope_k
+        state = np.empty(self.nstate)
+        mujoco.mj_getState(m, data, state, STATE_SPEC)
+        return state
+
+    def data_at(self, state: np.ndarray) -> mujoco.MjData:
+        """A fresh ``MjData`` in ``state`` with everything up to its sensors computed."""
+        data = mujoco.MjData(self.model)
+        mujoco.mj_setState(self.model, data, state, STATE_SPEC)
+        loads = np.array([self.setup.nominal_wheel_load[w] for w in WHEELS])
+        for _ in range(2):  # again with the loads of the first pass
+            self.set_chunk(data.time, loads)
+            step = round(data.time / self.dt)
+            data.ctrl[:] = self.controls(step, 1, None)[0, : self.model.nu]
+            mujoco.mj_forward(self.model, data)
+            loads = self.wheel_loads(data.sensordata)
+        return data
+
+    # ------------------------------------------------------------------ calibration
+
+    def _rows(self, data: mujoco.MjData, pair: int) -> np.ndarray:
+        m = self.model
+        geoms = {int(m.pair_geom1[pair]), int(m.pair_geom2[pair])}
+        for i in range(data.ncon):
+            c = data.contact[i]
+            if {int(c.geom[0]), int(c.geom[1])} == geoms and c.efc_address >= 0:
+                return np.arange(c.efc_address, c.efc_address + c.dim)
+        raise CalibrationError(f"no contact for pair {m.pair(pair).name!r} in the probe")
+
+    def _probe(self, dy: float) -> mujoco.MjData:
+        """The trolley level, shifted sideways by ``dy``, pressed into every rail (``R`` does
+        not depend on the pose)."""
+        data = mujoco.MjData(self.model)
+        mujoco.mj_setState(self.model, data, self.state0, STATE_SPEC)
+        q = self.qadr
+        data.qpos[q["trolley_y"]] += dy
+        data.qpos[q["trolley_z"]] = -1e-3 - max(self.scenario.track.of(w) for w in WHEELS)
+        data.qpos[q["trolley_pitch"]] = data.qpos[q["trolley_roll"]] = 0.0
+        mujoco.mj_forward(self.model, data)
+        return data
+
+    def _calibrate(self) -> Calibration:
+        m, p, d = self.model, self.setup.params, self.options.impedance
+        k_w, c_w = p[rm.K_W], p[rm.C_W]
+        k_f, c_f = p[rm.K_F] / 4.0, p[rm.C_F] / 4.0
+        wheel_r = np.empty(4)
+        seated = self._probe(0.0)
+        for i, w in enumerate(WHEELS):
+            pair = m.pair(f"rail_{w}").id
+            r_n = seated.efc_R[self._rows(seated, pair)[0]]
+            wheel_r[i] = r_n
+            m.pair_solref[pair] = (-k_w * d * r_n, -c_w * d * r_n)
+        flange_r = []
+        shift = self.crane.wheels.flange_clearance + 1e-3
+        for dy in (shift, -shift):
+            probe = self._probe(dy)
+            for w in WHEELS:
+                for side in ("in", "out"):
+                    pair = m.pair(f"flange_{w}_{side}").id
+                    try:
+                        r_n = probe.efc_R[self._rows(probe, pair)[0]]
+                    except CalibrationError:
+                        continue  # this guide touches on the other side
+                    flange_r.append(r_n)
+                    m.pair_solref[pair] = (-k_f * d * r_n, -c_f * d * r_n)
+        if len(flange_r) != 8:
+            raise CalibrationError(f"the flange probes touched {len(flange_r)} of 8 guides")
+        return Calibration(k_w, c_w, k_f, c_f, wheel_r, np.array(flange_r))
+
+    def static_stiffness(self) -> np.ndarray:
+        """Static stiffness of each wheel contact as the model has it, ``S / (d R)`` [N/m]."""
+        m, d = self.model, self.options.impedance
+        s = np.array([-m.pair_solref[m.pair(f"rail_{w}").id][0] for w in WHEELS])
+        return s / (d * self.calibration.wheel_R)
+
+    def added_mass(self) -> np.ndarray:
+        """Mass the soft contact adds along each wheel's normal, ``1 / R`` [kg]."""
+        return 1.0 / self.calibration.wheel_R
+
+    # ------------------------------------------------------------------ per chunk
+
+    def set_chunk(self, t: float, loads: np.ndarray) -> None:
+        """Drive, friction and winch settings for the chunk of steps around time ``t``.
+
+        ``loads`` are the wheel loads (FL, FR, RL, RR) [N] the chunk starts from. The inverter
+        of :func:`~cranesense.physics.model.drive_torque` is a speed servo with its torque
+        limited to the command, ``clip(K (1.02 v_max - v), -|T|, |T|)`` with
+        ``K = |T| / (0.02 v_max)``: each driven wheel's velocity actuator holds that with the
+        wheel's share of the torque (the stiff loop is then implicit in the step), within the
+        wheel's adhesion ``mu N r``. Each wheel's lateral friction saturates at ``mu_lat N``.
+        """
+        m, p, tr = self.model, self.setup.params, self.crane.trolley
+        share = abs(float(self.interp(self.torque_table, t))) / max(len(self.drives), 1)
+        kv = share * tr.wheel_radius / (SPEED_BAND * tr.max_speed)
+        for a, w in zip(self.drives, tr.driven_wheels, strict=True):
+            m.actuator_gainprm[a, 0] = kv
+            m.actuator_biasprm[a, 2] = -kv
+            limit = min(share, tr.adhesion * loads[WHEELS.index(w)] * tr.wheel_radius)
+            m.actuator_forcerange[a] = (-limit, limit)
+        m.tendon_frictionloss[self.grips] = tr.lateral_friction * loads
+        force = abs(float(self.interp(self.gantry_table, t))) / p[rm.R_G]
+        weight = (p[rm.M_T] + p[rm.M_P] + p[rm.M_G]) * p[rm.GRAV]
+        a = self.gantry_drive
+        kv = force / (SPEED_BAND * p[rm.V_MAX_G])
+        m.actuator_gainprm[a, 0] = kv
+        m.actuator_biasprm[a, 2] = -kv
+        limit = min(force, p[rm.ADH_G] * p[rm.DRV_FRAC_G] * weight)
+        m.actuator_forcerange[a] = (-limit, limit)
+        k = self.rope_stiffness(float(self.interp(self.rope_table, t)))
+        self._rope_k = k
+        a = self.winch
+        m.actuator_gainprm[a, 0] = k
+        m.actuator_biasprm[a, 1] = -k
+        m.actuator_biasprm[a, 2] = (
+            -2.0 * self.options.rope_damping_ratio * math.sqrt(k * self.payload.mass)
+        )
+
+    def wheel_loads(self, sensors: np.ndarray) -> np.ndarray:
+        """Vertical wheel loads (FL, FR, RL, RR) [N] in a sensor row."""
+        return np.array([max(-sensors[self.sensor[f"load_{w}"]][2], 0.0) for w in WHEELS])
+
+    def _step_tables(self) -> None:
+        """The open-loop inputs at every step of the run (index = step number)."""
+        p, tr = self.setup.params, self.crane.trolley
+        samples = math.floor(self.scenario.duration * self.scenario.output_rate + 1e-9)
+        n = samples * self.steps_per_sample + FEEDBACK_STEPS + 1
+        t = np.arange(n) * self.dt
+        self.step_time = t
+        wind = self.interp(self.wind_table, t)
+        self._wind = np.column_stack([wind * p[rm.WCOS], wind * p[rm.WSIN]])
+        ctrl = np.zeros((n, self.model.nu))
+        omega = (1.0 + SPEED_BAND) * tr.max_speed / tr.wheel_radius
+        ctrl[:, self.drives] = (np.sign(self.interp(self.torque_table, t)) * omega)[:, None]
+        speed = (1.0 + SPEED_BAND) * p[rm.V_MAX_G]
+        ctrl[:, self.gantry_drive] = np.sign(self.interp(self.gantry_table, t)) * speed
+        # the winch's target less the sag it adds (set per chunk with the rope's stiffness)
+        ctrl[:, self.winch] = self.interp(self.rope_table, t) - self.scenario.payload.rope_length
+        self._ctrl = ctrl
+
+    def controls(self, step: int, nstep: int, feedback: np.ndarray | None) -> np.ndarray:
+        """Controls and applied wrenches for ``nstep`` steps from step number ``step``,
+        ``(nstep, ncontrol)``.
+
+        ``feedback`` is the sensor row that the bodies' velocities, centres of pressure and
+        wheel loads come from, held over the chunk; ``None`` applies no external force.
+        """
+        m, p, tr = self.model, self.setup.params, self.crane.trolley
+        out = np.zeros((nstep, self.ncontrol))
+        out[:, : m.nu] = self._ctrl[step : step + nstep]
+        out[:, self.winch] -= self.payload.mass * p[rm.GRAV] / self._rope_k
+        if feedback is None:
+            return out
+        wrench = out[:, m.nu :].reshape(nstep, m.nbody, 6)
+        wx, wy = self._wind[step : step + nstep].T
+        half_rho = p[rm.HALF_RHO]
+        s = feedback
+        at = self.sensor
+
+        def drag(ca: float, u: np.ndarray) -> np.ndarray:
+            return half_rho * ca * u * np.abs(u)
+
+        # trolley: wind at its centre of pressure, rolling resistance at each wheel's contact
+        # as the reduced model's -c_rr N tanh(v / v_eps) (a bearing torque would brake a
+        # lifted wheel, which then lands skidding)
+        com = s[at["frame_com_pos"]]
+        v = s[at["trolley_cp_vel"]]
+        fx = drag(p[rm.CA_TX], wx - v[0])
+        fy = drag(p[rm.CA_TY], wy - v[1])
+        arm = s[at["trolley_cp_pos"]] - com
+        tx, ty, tz = -arm[2] * fy, arm[2] * fx, arm[0] * fy - arm[1] * fx
+        for w in WHEELS:
+            load = max(-s[at[f"load_{w}"]][2], 0.0)
+            speed = s[at[f"wheel_vel_{w}"]][0]
+            roll = -tr.rolling_resistance * load * math.tanh(speed / p[rm.V_EPS])
+            arm = s[at[f"wheel_pos_{w}"]] - com
+            fx = fx + roll
+            ty = ty + (arm[2] - tr.wheel_radius) * roll
+            tz = tz - arm[1] * roll
+        b = self.body["trolley"]
+        wrench[:, b, 0], wrench[:, b, 1] = fx, fy
+        wrench[:, b, 3], wrench[:, b, 4], wrench[:, b, 5] = tx, ty, tz
+        # payload: along-x and along-y wind at their own centres of pressure
+        com = s[at["payload_com_pos"]]
+        fx = drag(p[rm.CA_PX], wx - s[at["payload_cp_x_vel"]][0])
+        fy = drag(p[rm.CA_PY], wy - s[at["payload_cp_y_vel"]][1])
+        ax = s[at["payload_cp_x_pos"]] - com
+        ay = s[at["payload_cp_y_pos"]] - com
+        b = self.body["payload"]
+        wrench[:, b, 0], wrench[:, b, 1] = fx, fy
+        wrench[:, b, 3] = -ay[2] * fy
+        wrench[:, b, 4] = ax[2] * fx
+        wrench[:, b, 5] = ay[0] * fy - ax[1] * fx
+        wrench[:, self.body["gantry"], 1] = drag(p[rm.CA_GY], wy - s[at["gantry_vel"]][0])
+        return out
