@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from cranesense.fusion.plant import plant_channels
+from cranesense.scenario import scenario_toml
 from cranesense.spec import load_scenario
 from cranesense.store.database import SQLiteStore
 from cranesense.stream import protocol as proto
@@ -123,23 +124,23 @@ async def raw_ceiling(seconds: float = 3.0) -> float:
     return rate
 
 
-def load_run(service: Service, channels: dict, cranes: int, seconds: float) -> dict:
+def load_run(service: Service, folder: Path, cranes: int, seconds: float) -> dict:
     """Play ``cranes`` cranes at 100 Hz for ``seconds`` (real time) from another process."""
+    scenario = folder / f"hazard-{seconds:g}s.toml"
+    scenario.write_text(scenario_toml(load_scenario("paper-hazard").replace(duration=seconds)))
     before = health(service.base)
     cpu0, t0 = cpu_seconds(service.proc.pid), time.monotonic()
     emulator = subprocess.run(
         [
             *CLI,
             "emulate",
-            "paper-hazard",
+            str(scenario),
             "--to",
             f"127.0.0.1:{service.udp}",
             "--cranes",
             str(cranes),
             "--crane-id",
             str(before["sessions"] * 1000 + 1),
-            "--fault",
-            f"stop-after={seconds}",
         ],
         capture_output=True,
         text=True,
@@ -269,14 +270,14 @@ def main() -> None:
         folder = Path(tmp)
         service = Service(args.model, folder)
         try:
-            r = load_run(service, channels, args.cranes, args.seconds)
+            r = load_run(service, folder, args.cranes, args.seconds)
             print(
                 f"load: {r['cranes']} cranes at 100 Hz ({r['rate']:,.0f} datagrams/s) for "
                 f"{args.seconds:g} s: {r['lost']} of {r['sent']} lost, latency p50 "
                 f"{r['p50_ms']:.2f} ms, p99 {r['p99_ms']:.2f} ms, service CPU {r['cpu']:.0%}"
             )
             for cranes in (int(c) for c in args.ramp.split(",") if c):
-                r = load_run(service, channels, cranes, 10.0)
+                r = load_run(service, folder, cranes, 10.0)
                 ok = r["lost"] == 0 and r["p99_ms"] <= 20.0
                 print(
                     f"ramp: {cranes} cranes ({r['rate']:,.0f}/s): lost {r['lost']}, p99 "
