@@ -14,7 +14,7 @@ from cranesense.cli.assess import assess_run_file
 from cranesense.cli.render import print_assessment
 from cranesense.cli.simulate import ensure_folder, resolve_crane, run_scenario
 from cranesense.report import save_run_figure
-from cranesense.spec import load_scenario, scenario_names
+from cranesense.spec import load_crane, load_scenario, scenario_names
 
 DEMO_SCENARIOS: tuple[str, ...] = ("paper-hazard", "calm", "storm-gust")
 """Built-in scenarios the demo runs, in order; missing ones are skipped with a note."""
@@ -24,8 +24,15 @@ def demo(
     out: Annotated[
         Path, typer.Option("--out", metavar="DIR", help="Folder for the runs and figures.")
     ] = Path("cranesense-demo"),
+    service: Annotated[
+        bool,
+        typer.Option(
+            "--service/--no-service",
+            help="Also train a fast surrogate and play paper-hazard through the real service.",
+        ),
+    ] = True,
 ) -> None:
-    """Simulate the demo scenarios, assess them and draw one figure each."""
+    """Simulate the demo scenarios, assess them, draw one figure each; then run the service."""
     cons = console()
     with user_errors():
         ensure_folder(out)
@@ -52,3 +59,9 @@ def demo(
     cons.print(Text(f"wrote {len(written)} files to {out}/:"))
     for path in written:
         cons.print(Text(f"  {path}"))
+    if service:
+        from cranesense.cli.demo_service import run_through_service
+
+        cons.print()
+        with user_errors():
+            run_through_service(load_crane(None), out / "service", cons)

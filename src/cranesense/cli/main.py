@@ -16,12 +16,15 @@ from cranesense.cli import (
     demo,
     emulate,
     envelope,
+    evaluate,
     report,
     scenarios,
     serve,
     simulate,
+    train,
 )
 from cranesense.cli import doe as doe_cli
+from cranesense.cli import fusion_eval as fusion_eval_cli
 from cranesense.cli._common import USAGE_ERROR, print_error
 
 
@@ -71,12 +74,15 @@ app.command("simulate")(simulate.simulate)
 app.command("assess")(assess.assess)
 app.command("demo")(demo.demo)
 app.command("envelope")(envelope.envelope)
+app.command("advise")(advise.advise)
 app.command("serve")(serve.serve)
 app.command("emulate")(emulate.emulate)
 app.command("report")(report.report)
+app.command("train")(train.train)
+app.command("evaluate")(evaluate.evaluate)
 app.command("doe")(doe_cli.doe)
 app.command("doe-report")(doe_cli.doe_report)
-app.command("advise")(advise.advise)
+app.command("fusion-eval")(fusion_eval_cli.fusion_eval)
 
 if __name__ == "__main__":  # pragma: no cover
     app()

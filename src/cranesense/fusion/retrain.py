@@ -1,0 +1,319 @@
+"""Retraining the surrogate on what the crane measured, away from the real-time loop.
+
+:func:`physics_targets` turns recorded moves into training targets through the physics: the
+wheel loads the gap sensors imply (``N = -k * gap``), smoothed without phase lag around the
+running model's own prediction (the model keeps the fast dynamics the 0.5 mm gap noise hides,
+the measurements fix the offset) and projected onto the trolley's vertical force balance.
+:func:`fine_tune` warm-starts from the running model's weights and trains with Adam (L2 as
+weight decay), dropout active, and a penalty on negative loads and on a broken force balance,
+over the recent moves plus the historical training runs weighted down. It validates old and new
+model on the most recent held-out moves. :class:`Retrainer` runs it in a spawned, low-priority
+process (or a thread, or inline for tests) so the loop is never blocked.
+SI units: N, m, kg, s.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import copy
+import math
+import multiprocessing
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cranesense.fusion.verify import project_on_balance
+from cranesense.surrogate import SurrogateRegressor
+
+
+@dataclass
+class MoveRecord:
+    """One recorded move, per model step: the model's inputs and what the physics says.
+
+    Attributes
+    ----------
+    features
+        ``(T, n_features)`` the surrogate's raw inputs (filtered).
+    measured
+        ``(T, 6)`` measurement-derived outputs: loads ``-k gap`` from the raw gap readings (NaN
+        where no reading arrived), filtered lateral offset, lift from the filtered gaps.
+    demand
+        ``(T,)`` the total vertical wheel load the force balance demands [N].
+    predicted
+        ``(T, 6)`` the running model's outputs.
+    """
+
+    features: np.ndarray
+    measured: np.ndarray
+    demand: np.ndarray
+    predicted: np.ndarray
+
+
+@dataclass
+class RetrainJob:
+    """Everything a retraining needs (picklable: it crosses into the worker process)."""
+
+    model: SurrogateRegressor
+    moves: list[MoveRecord]
+    nominal: np.ndarray
+    history_x: list[np.ndarray] = field(default_factory=list)
+    history_y: list[np.ndarray] = field(default_factory=list)
+    history_weight: float = 0.3
+    iterations: int = 40
+    learning_rate: float = 1e-3
+    weight_decay: float = 1e-5
+    penalty: float = 1.0
+    smooth: int = 100
+    val_fraction: float = 0.25
+    max_time: float = 120.0
+    seed: int = 0
+
+
+@dataclass
+class RetrainResult:
+    """A finished retraining: the candidate and how both models did on held-out recent moves."""
+
+    model: SurrogateRegressor
+    old_error: float
+    new_error: float
+    bias: np.ndarray
+    iterations: int
+    seconds: float
+    n_train: int
+    n_val: int
+
+    @property
+    def better(self) -> bool:
+        """The candidate is finite and beats the running model on validation."""
+        return bool(math.isfinite(self.new_error) and self.new_error < self.old_error)
+
+
+def _smooth(x: np.ndarray, width: int) -> np.ndarray:
+    """Centred moving average along axis 0, ignoring NaN (zero phase; edges use what exists)."""
+    ok = np.isfinite(x)
+    v = np.where(ok, x, 0.0)
+    c = np.cumsum(np.vstack([np.zeros((1, *x.shape[1:])), v]), axis=0)
+    n = np.cumsum(np.vstack([np.zeros((1, *x.shape[1:])), ok.astype(float)]), axis=0)
+    t = x.shape[0]
+    lo = np.clip(np.arange(t) - width // 2, 0, t)
+    hi = np.clip(np.arange(t) + width // 2 + 1, 0, t)
+    cnt = n[hi] - n[lo]
+    return np.where(cnt > 0, (c[hi] - c[lo]) / np.maximum(cnt, 1.0), 0.0)
+
+
+def physics_targets(move: MoveRecord, smooth: int = 100) -> np.ndarray:
+    """Targets ``(T, 6)``: the model's prediction plus the smoothed measured residual, wheel
+    loads projected onto the force balance and clipped at zero."""
+    res = move.measured - move.predicted
+    y = move.predicted + _smooth(res, smooth)
+    y[:, :4] = [project_on_balance(n, d) for n, d in zip(y[:, :4], move.demand, strict=True)]
+    return y
+
+
+def _wheel_error(pred: list[np.ndarray], target: list[np.ndarray], nominal: np.ndarray) -> float:
+    err = [np.abs(p[:, :4] - t[:, :4]) / nominal for p, t in zip(pred, target, strict=True)]
+    return float(np.mean(np.concatenate(err)))
+
+
+def fine_tune(job: RetrainJob) -> RetrainResult:
+    """Warm-started retraining of ``job.model`` (see the module notes); never changes it."""
+    import torch
+
+    from cranesense.surrogate.export import export_onnx
+    from cranesense.surrogate.features import encode
+
+    start = time.perf_counter()
+    targets = [physics_targets(m, job.smooth) for m in job.moves]
+    n_val = max(1, round(job.val_fraction * len(job.moves)))
+    if len(job.moves) - n_val < 1:
+        raise ValueError(f"need at least 2 recorded moves to retrain, got {len(job.moves)}")
+    train_idx = range(len(job.moves) - n_val)
+    val_idx = range(len(job.moves) - n_val, len(job.moves))
+    model = copy.deepcopy(job.model)
+    if hasattr(model, "onnx_bytes_"):
+        del model.onnx_bytes_  # the weights change: the stored step model no longer matches
+    feats = model.features_
+    xs = [model.input_scaler_.transform(encode(job.moves[i].features, feats)) for i in train_idx]
+    ys = [model.output_scaler_.transform(targets[i]) for i in train_idx]
+    dem = [job.moves[i].demand for i in train_idx]
+    w = [1.0] * len(xs)
+    if job.history_x and job.history_weight > 0:
+        # history re-anchored on the measured offset, so it keeps the input coverage without
+        # pulling the model back to the ideal crane
+        shift = np.mean(np.concatenate([targets[i] - job.moves[i].predicted for i in train_idx]), 0)
+        for hx, hy in zip(job.history_x, job.history_y, strict=True):
+            xs.append(model.input_scaler_.transform(encode(hx, feats)))
+            ys.append(model.output_scaler_.transform(hy + shift))
+            dem.append(np.full(hx.shape[0], np.nan))
+            w.append(job.history_weight)
+    warm = int(model.warmup)
+    t_max = max(a.shape[0] for a in xs)
+    n, k_in, k_out = len(xs), xs[0].shape[1], ys[0].shape[1]
+    x = np.zeros((n, warm + t_max, k_in), np.float32)
+    y = np.zeros((n, warm + t_max, k_out), np.float32)
+    mask = np.zeros((n, warm + t_max), np.float32)
+    d = np.full((n, warm + t_max), np.nan, np.float32)
+    for i, (a, b, c) in enumerate(zip(xs, ys, dem, strict=True)):
+        x[i, :warm], x[i, warm : warm + a.shape[0]] = a[0], a
+        y[i, warm : warm + b.shape[0]] = b
+        mask[i, warm : warm + a.shape[0]] = w[i]
+        d[i, warm : warm + c.shape[0]] = c
+    x_t, y_t, m_t = torch.from_numpy(x), torch.from_numpy(y), torch.from_numpy(mask)
+    d_t = torch.from_numpy(np.nan_to_num(d))
+    has_d = torch.from_numpy(np.isfinite(d).astype(np.float32))
+    y_scale = torch.tensor(model.output_scaler_.scale_[:4], dtype=torch.float32)
+    y_off = torch.tensor(model.output_scaler_.offset_[:4], dtype=torch.float32)
+    nom = torch.tensor(job.nominal, dtype=torch.float32)
+
+    torch.manual_seed(job.seed)
+    net = model.net_
+    # the offset a fault adds is a constant in the output layer: set it from the mean scaled
+    # residual in closed form, and leave Adam the input-dependent rest (at its small learning
+    # rate it would need thousands of steps to move the head's bias that far)
+    with torch.no_grad():
+        res = np.concatenate(
+            [
+                model.output_scaler_.transform(targets[i])
+                - model.output_scaler_.transform(job.moves[i].predicted)
+                for i in train_idx
+            ]
+        ).mean(axis=0)
+        net.head.bias += torch.tensor(res, dtype=net.head.bias.dtype)
+    shifted = copy.deepcopy(model)
+    net.train()  # dropout on
+    opt = torch.optim.Adam(net.parameters(), lr=job.learning_rate, weight_decay=job.weight_decay)
+    rng = np.random.default_rng(job.seed)
+    it = 0
+    while it < job.iterations:
+        it += 1
+        idx = torch.from_numpy(rng.choice(n, size=min(8, n), replace=False))
+        pred, _ = net(x_t[idx])
+        mb = m_t[idx]
+        fit = (((pred - y_t[idx]) ** 2).mean(-1) * mb).sum() / mb.sum().clamp_min(1.0)
+        loads = pred[..., :4] / y_scale + y_off
+        live = (mb > 0).float()
+        neg = ((torch.relu(-loads) / nom) ** 2).mean(-1)
+        hd = has_d[idx] * live
+        bal = ((loads.sum(-1) - d_t[idx]) / nom.sum()) ** 2
+        pen = (neg * live).sum() / live.sum().clamp_min(1.0) + (
+            bal * hd
+        ).sum() / hd.sum().clamp_min(1.0)
+        loss = fit + job.penalty * pen
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(net.parameters(), 1.0)
+        opt.step()
+        if time.perf_counter() - start > job.max_time:
+            break
+    net.eval()
+    val_x = [job.moves[i].features for i in val_idx]
+    val_y = [targets[i] for i in val_idx]
+    old_err = _wheel_error(job.model.predict(val_x), val_y, job.nominal)
+    new_pred = model.predict(val_x)
+    new_err = _wheel_error(new_pred, val_y, job.nominal)
+    # Adam may not beat its own starting point in a short run: keep whichever validates better
+    shift_pred = shifted.predict(val_x)
+    shift_err = _wheel_error(shift_pred, val_y, job.nominal)
+    if not new_err <= shift_err:
+        model, new_pred, new_err, it = shifted, shift_pred, shift_err, 0
+    bias = np.mean(np.concatenate([t - p for t, p in zip(val_y, new_pred, strict=True)]), axis=0)
+    if math.isfinite(new_err):
+        model.onnx_bytes_ = export_onnx(model.net_)
+    return RetrainResult(
+        model=model,
+        old_error=old_err,
+        new_error=new_err,
+        bias=bias,
+        iterations=it,
+        seconds=time.perf_counter() - start,
+        n_train=len(train_idx),
+        n_val=n_val,
+    )
+
+
+def _low_priority_worker() -> None:
+    try:
+        os.nice(10)
+    except OSError:  # pragma: no cover - not permitted on some systems
+        pass
+    import torch
+
+    torch.set_num_threads(1)
+
+
+Trainer = Callable[[RetrainJob], RetrainResult]
+
+
+class Retrainer:
+    """Runs one retraining at a time in the background.
+
+    Parameters
+    ----------
+    mode
+        ``"process"`` (spawned, niced, one torch thread: the loop keeps its CPU and its GIL),
+        ``"thread"``, or ``"inline"`` (runs at submit: tests).
+    trainer
+        The function to run (default :func:`fine_tune`; a module-level function for
+        ``"process"``).
+    """
+
+    def __init__(self, mode: str = "process", trainer: Trainer = fine_tune) -> None:
+        if mode not in ("process", "thread", "inline"):
+            raise ValueError(f"unknown retraining mode {mode!r}")
+        self.mode = mode
+        self.trainer = trainer
+        self._pool: cf.Executor | None = None
+        self._future: cf.Future | None = None
+
+    @property
+    def running(self) -> bool:
+        return self._future is not None and not self._future.done()
+
+    @property
+    def busy(self) -> bool:
+        """A job is running or its result is not collected yet."""
+        return self._future is not None
+
+    def submit(self, job: RetrainJob) -> None:
+        if self._future is not None:
+            raise RuntimeError("a retraining is already running")
+        if self.mode == "inline":
+            fut: cf.Future = cf.Future()
+            try:
+                fut.set_result(self.trainer(job))
+            except Exception as exc:
+                fut.set_exception(exc)
+            self._future = fut
+            return
+        if self._pool is None:
+            if self.mode == "process":
+                self._pool = cf.ProcessPoolExecutor(
+                    1,
+                    mp_context=multiprocessing.get_context("spawn"),
+                    initializer=_low_priority_worker,
+                )
+            else:
+                self._pool = cf.ThreadPoolExecutor(1, thread_name_prefix="retrain")
+        self._future = self._pool.submit(self.trainer, job)
+
+    def poll(self) -> RetrainResult | BaseException | None:
+        """The finished job's result or exception (once), or None while running or idle."""
+        fut = self._future
+        if fut is None or not fut.done():
+            return None
+        self._future = None
+        exc = fut.exception()
+        return exc if exc is not None else fut.result()
+
+    def wait(self, timeout: float | None = None) -> None:
+        """Block until the running job ends (evaluation and tests only)."""
+        if self._future is not None:
+            cf.wait([self._future], timeout=timeout)
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool = None

@@ -1,0 +1,92 @@
+"""Input feature sets and output channels of the surrogate.
+
+A feature set names dataset channels (docs/dataset.md). The network does not see angles raw:
+``wind_direction`` enters as its cosine and sine, so 0 and 2 pi are the same wind.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+OUTPUTS: tuple[str, ...] = (
+    "wheel_load_FL",
+    "wheel_load_FR",
+    "wheel_load_RL",
+    "wheel_load_RR",
+    "lateral_offset",
+    "vertical_lift",
+)
+"""The six safety outputs, in the network's output order (SI: N, N, N, N, m, m)."""
+
+WHEEL_OUTPUTS: tuple[str, ...] = OUTPUTS[:4]
+EVENT_OUTPUTS: tuple[str, ...] = ("vertical_lift",)
+"""Outputs that are zero most of the time: scored by RMSE and lift-off detection, not R^2."""
+DEFAULT_LIFT_TOLERANCE = 5e-4
+"""Vertical lift that counts as lift-off when the dataset's crane spec gives none [m]."""
+
+FEATURE_SETS: dict[str, tuple[str, ...]] = {
+    # paper Table 1 (both swing angles, all three drive torques) plus the wind direction
+    "table1": (
+        "wind_speed",
+        "payload_mass",
+        "trolley_torque",
+        "gantry_torque",
+        "hoist_torque",
+        "hoist_speed",
+        "trolley_speed",
+        "gantry_speed",
+        "theta",
+        "phi",
+        "rope_length",
+        "wind_direction",
+    ),
+    # paper Table 4's "three input features": what the design of experiments varies
+    "doe3": ("trolley_torque", "payload_mass", "wind_speed"),
+}
+
+ANGLES: frozenset[str] = frozenset({"wind_direction"})
+"""Channels in radians that the network sees as (cos, sin)."""
+
+
+def resolve_features(features: str | tuple[str, ...] | list[str]) -> tuple[str, ...]:
+    """A feature-set name or an explicit channel list -> the channel names.
+
+    Raises
+    ------
+    ValueError
+        For an unknown set name, an empty list or repeated channels.
+    """
+    if isinstance(features, str):
+        if features not in FEATURE_SETS:
+            raise ValueError(
+                f"unknown feature set {features!r}; choose one of {', '.join(FEATURE_SETS)}"
+            )
+        return FEATURE_SETS[features]
+    names = tuple(features)
+    if not names or len(set(names)) != len(names):
+        raise ValueError(f"a feature list needs distinct channel names, got {list(names)}")
+    return names
+
+
+def encoded_names(features: tuple[str, ...]) -> tuple[str, ...]:
+    """Names of the network's input columns for these channels."""
+    out: list[str] = []
+    for name in features:
+        out += [f"cos({name})", f"sin({name})"] if name in ANGLES else [name]
+    return tuple(out)
+
+
+def encode(x: np.ndarray, features: tuple[str, ...]) -> np.ndarray:
+    """Raw channel values ``(..., len(features))`` -> network inputs ``(..., n_encoded)``."""
+    x = np.asarray(x, dtype=np.float64)
+    if x.shape[-1] != len(features):
+        raise ValueError(f"expected {len(features)} input channels, got {x.shape[-1]}")
+    if not ANGLES.intersection(features):
+        return x
+    cols: list[np.ndarray] = []
+    for k, name in enumerate(features):
+        if name in ANGLES:
+            cols += [np.cos(x[..., k]), np.sin(x[..., k])]
+        else:
+            cols.append(x[..., k])
+    return np.stack(cols, axis=-1)

@@ -1,0 +1,18 @@
+"""A tiny surrogate at the plant's 50 Hz model rate, shared by the fusion tests."""
+
+from __future__ import annotations
+
+import pytest
+
+from cranesense.surrogate import FEATURE_SETS, OUTPUTS, SurrogateRegressor, read_dataset
+from tests.surrogate.datasets import PAPER_BOUNDS, lhs, write_dataset
+
+
+@pytest.fixture(scope="session")
+def tiny_model(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("fusion-data") / "lhs6"
+    write_dataset(folder, lhs(6, PAPER_BOUNDS, seed=3), duration=3.0, output_rate=50.0)
+    data = read_dataset(folder, (*FEATURE_SETS["table1"], *OUTPUTS))
+    return SurrogateRegressor(
+        lstm_size=8, gru_size=4, batch_size=4, chunk_length=50, n_threads=1, max_iter=4, seed=1
+    ).fit(data)
