@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import shutil
 import tempfile
 import time
@@ -22,22 +21,12 @@ from pathlib import Path
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
+from common import cpu_name
 from cranesense.doe.dataset import DatasetReport, generate_dataset
 from cranesense.doe.designs import Design, make_design
 from cranesense.doe.parallel import DaskCluster, Executor, InProcess, LocalPool
 from cranesense.doe.runner import ChunkTask, RunOptions, run_chunk
 from cranesense.spec import CraneSpec, load_crane
-
-
-def cpu_name() -> str:
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def measure(

@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -25,21 +24,11 @@ import numpy as np
 import onnxruntime as ort
 import torch
 
+from common import cpu_name
 from cranesense.surrogate import Stepper, SurrogateRegressor, load_model
 from cranesense.surrogate.features import OUTPUTS, encoded_names, resolve_features
 from cranesense.surrogate.network import Architecture, SurrogateNet
 from cranesense.surrogate.scaler import MinMaxScaler
-
-
-def cpu_name() -> str:
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def random_model(preset_sizes: tuple[int, int] = (500, 250)) -> SurrogateRegressor:
