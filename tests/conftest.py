@@ -1,4 +1,5 @@
-"""Shared fixtures: the preset crane and cranes without aerodynamic or friction losses."""
+"""Shared fixtures: the preset crane, cranes without aerodynamic or friction losses, and a tiny
+surrogate at the plant's 50 Hz model rate (fusion and service tests)."""
 
 from __future__ import annotations
 
@@ -19,3 +20,16 @@ def still_crane(crane: CraneSpec) -> CraneSpec:
         hoist={"lifting_beam_area_x": 0.0, "lifting_beam_area_y": 0.0},
         gate={"area_x": 0.0, "area_y": 0.0},
     )
+
+
+@pytest.fixture(scope="session")
+def tiny_model(tmp_path_factory):
+    from cranesense.surrogate import FEATURE_SETS, OUTPUTS, SurrogateRegressor, read_dataset
+    from tests.surrogate.datasets import PAPER_BOUNDS, lhs, write_dataset
+
+    folder = tmp_path_factory.mktemp("fusion-data") / "lhs6"
+    write_dataset(folder, lhs(6, PAPER_BOUNDS, seed=3), duration=3.0, output_rate=50.0)
+    data = read_dataset(folder, (*FEATURE_SETS["table1"], *OUTPUTS))
+    return SurrogateRegressor(
+        lstm_size=8, gru_size=4, batch_size=4, chunk_length=50, n_threads=1, max_iter=4, seed=1
+    ).fit(data)

@@ -155,6 +155,12 @@ def test_bad_addresses_and_keys_are_one_line_errors(tmp_path):
         ["serve", "--model", "gaps", "--key-file", str(short_key)],
         ["emulate", "calm", "--to", "127.0.0.1:1", "--fault", "melt=1"],
         ["emulate", "calm", "--to", "127.0.0.1:1", "--speed", "warp"],
+        ["serve", "--model", "gaps", "--fusion"],
+        ["serve", "--model", "gaps", "--history", str(tmp_path)],
+        ["serve", "--model", str(tmp_path / "none"), "--fusion"],
+        ["emulate", "calm", "--to", "127.0.0.1:1", "--plant-fault", "settlement=RL:0.005"],
+        ["emulate", "plant", "--to", "127.0.0.1:1", "--plant-fault", "settlement=XX:0.005"],
+        ["emulate", "plant", "--to", "127.0.0.1:1", "--model-rate", "30"],
     ):
         r = subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=60)
         assert r.returncode == 2, (args, r.stderr)

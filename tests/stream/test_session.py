@@ -1,6 +1,9 @@
-"""Per-crane sessions: duplicates, reordering, late datagrams, wrap-around."""
+"""Per-crane sessions: duplicates, reordering, late datagrams, wrap-around, the model clock."""
 
 from __future__ import annotations
+
+import numpy as np
+import pytest
 
 from cranesense.stream.session import Session, sequence_ahead
 
@@ -39,3 +42,40 @@ def test_accepts_across_the_wrap():
         assert s.admit(q) is None
         assert s.apply(q, 0.0, {}, received=0.0)
     assert s.newest == 1
+
+
+@pytest.mark.parametrize(("rate", "every"), [(50.0, 1), (100.0, 2), (200.0, 4)])
+def test_model_steps_keep_to_the_model_clock(rate, every):
+    # Unix-time stamps carry rounding: 1.8e9 s has a resolution of about 2.4e-7 s
+    s = Session(1)
+    t0 = 1.8e9
+    due = [k for k in range(400) if s.step_due(t0 + k / rate, 1 / 50.0)]
+    assert due == list(range(0, 400, every))
+
+
+def test_model_clock_tolerates_jitter_and_restarts_after_a_gap():
+    s = Session(1)
+    rng = np.random.default_rng(0)
+    times = 1.8e9 + np.arange(200) / 100.0 + rng.normal(0.0, 0.0005, 200)
+    due = [s.step_due(t, 0.02) for t in times]
+    assert sum(due) == 100
+    assert s.step_due(times[-1] + 5.0, 0.02)  # after a gap: at once, and the clock restarts
+    assert not s.step_due(times[-1] + 5.01, 0.02)
+    assert s.step_due(times[-1] + 5.02, 0.02)
+
+
+def test_readings_are_taken_up_to_the_step_time():
+    s = Session(1, keep_readings=True)
+    for k, t in enumerate((0.0, 0.01, 0.02, 0.03)):
+        assert s.admit(k) is None
+        s.apply(k, t, {"theta": 0.1 * k, **({"wind_speed": 9.0} if k == 2 else {})}, t)
+    assert s.take_readings(0.02) == {"theta": (0.0, 0.1, 0.2), "wind_speed": (9.0,)}
+    assert s.take_readings() == {"theta": (0.30000000000000004,)}
+    assert s.take_readings() == {}
+
+
+def test_readings_are_not_kept_unless_asked():
+    s = Session(1)
+    s.apply(0, 0.0, {"theta": 0.1}, 0.0)
+    assert s.take_readings() == {}
+    assert s.values == {"theta": 0.1}

@@ -1,4 +1,4 @@
-"""``cranesense emulate``: play a scenario as a real UDP sensor stream."""
+"""``cranesense emulate``: play a scenario, or the fusion plant, as a real UDP sensor stream."""
 
 from __future__ import annotations
 
@@ -12,13 +12,22 @@ import typer
 from cranesense.cli._common import console, fail, user_errors
 from cranesense.cli._net import parse_address, read_key
 from cranesense.cli.simulate import resolve_crane
-from cranesense.fusion.plant import plant_channels
+from cranesense.fusion.plant import Plant, plant_channels
 from cranesense.spec import load_scenario
 from cranesense.stream.emulator import Emulator, Faults
 
+PLANT = "plant"
+"""``cranesense emulate plant``: the fusion plant's sensors instead of a scenario."""
+
 
 def emulate(
-    scenario: Annotated[str, typer.Argument(help="Built-in scenario name or scenario TOML file.")],
+    scenario: Annotated[
+        str,
+        typer.Argument(
+            help="Built-in scenario name or scenario TOML file, or 'plant' for the fusion "
+            "plant (noisy sensors at their own rates, moves, --plant-fault)."
+        ),
+    ],
     to: Annotated[str, typer.Option("--to", metavar="HOST:PORT", help="The service.")] = (
         "127.0.0.1:47800"
     ),
@@ -37,8 +46,27 @@ def emulate(
         str, typer.Option("--speed", help="realtime, max, or a factor such as 10.")
     ] = "realtime",
     crane: Annotated[str | None, typer.Option("--crane", metavar="NAME|FILE")] = None,
+    plant_fault: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--plant-fault",
+            help="With 'plant': settlement=RL:0.005, gate-mass=1.2, gate-area=F, stiffness=F, "
+            "sensor=CHANNEL:KIND[:VALUE[:START]] (repeatable).",
+        ),
+    ] = None,
+    duration: Annotated[
+        float, typer.Option("--duration", help="With 'plant': seconds of moves.", min=1.0)
+    ] = 60.0,
+    onset: Annotated[
+        float, typer.Option("--onset", help="With 'plant': time the faults appear [s].", min=0.0)
+    ] = 0.0,
+    model_rate: Annotated[
+        float, typer.Option("--model-rate", help="With 'plant': the model's step rate [Hz].")
+    ] = 50.0,
+    seed: Annotated[int, typer.Option("--seed", help="With 'plant': moves, gusts, noise.")] = 0,
 ) -> None:
-    """Simulate SCENARIO and send it, sample by sample, as cranesense datagrams."""
+    """Simulate SCENARIO (or the fusion plant) and send it, sample by sample, as cranesense
+    datagrams."""
     target = parse_address(to, "--to")
     key = read_key(key_file)
     if rate <= 0 or cranes < 1 or crane_id < 0:
@@ -55,14 +83,35 @@ def emulate(
         faults = Faults.parse(fault or [])
     except ValueError as exc:
         fail(str(exc))
-    with user_errors():
-        sc = load_scenario(scenario)
-        spec = resolve_crane(sc, crane, scenario)
-        channels = plant_channels(sc, spec)
-    emulator = Emulator(channels, rate, range(crane_id, crane_id + cranes), key, faults, sc.seed)
+    if plant_fault and scenario != PLANT:
+        fail("--plant-fault is used with the 'plant' stream only")
+    ids = range(crane_id, crane_id + cranes)
+    if scenario == PLANT:
+        from cranesense.scenario import FaultError, parse_faults
+        from cranesense.spec import load_crane
+
+        try:
+            plant_faults = parse_faults(plant_fault or [], onset=onset)
+        except FaultError as exc:
+            fail(str(exc))
+        with user_errors():
+            spec = load_crane(crane)
+            try:
+                plant = Plant(spec, plant_faults, model_rate=model_rate, seed=seed)
+            except ValueError as exc:
+                fail(f"--model-rate {model_rate:g}: {exc}")
+            emulator = Emulator.from_plant(plant.run(duration), ids, key, faults, seed)
+        name = f"plant ({plant_faults.label()})"
+    else:
+        with user_errors():
+            sc = load_scenario(scenario)
+            spec = resolve_crane(sc, crane, scenario)
+            channels = plant_channels(sc, spec)
+        emulator = Emulator(channels, rate, ids, key, faults, sc.seed)
+        name = sc.name
     out = console()
     out.print(
-        f"sending {sc.name} ({emulator.duration:g} s, {cranes} crane(s) at {rate:g} Hz) "
+        f"sending {name} ({emulator.duration:g} s, {cranes} crane(s) at {emulator.rate:g} Hz) "
         f"to {target[0]}:{target[1]}",
         markup=False,
     )

@@ -13,6 +13,7 @@ from cranesense.advisory import Advisor
 from cranesense.cli._common import console, fail, user_errors
 from cranesense.cli._net import parse_address, read_key
 from cranesense.fusion import Estimator
+from cranesense.fusion.bank import FusionBank
 from cranesense.fusion.gap_estimator import RailGapEstimator
 from cranesense.spec import CraneSpec, load_crane
 from cranesense.store.database import SQLiteStore, StoreError
@@ -35,6 +36,30 @@ def load_estimator(model: str, crane: CraneSpec, rate: float) -> Estimator:
         return SurrogateEstimator.from_artifact(Path(model), crane)
     except ArtifactError as exc:
         fail(f"--model {model}: {exc}")
+
+
+def load_fusion(model: str, crane: CraneSpec, history_dir: Path | None):
+    """``--fusion``: every crane runs the data-model fusion loop on the surrogate ``model``."""
+    from cranesense.fusion.bank import FusionBank
+    from cranesense.surrogate import ArtifactError, DatasetError, load_model, read_dataset
+
+    if model == PHYSICS_MODEL:
+        fail("--fusion needs a surrogate artifact as --model, not 'gaps'")
+    try:
+        surrogate = load_model(Path(model), spec_hash=crane.spec_hash())
+    except (ArtifactError, OSError, ValueError) as exc:
+        fail(f"--model {model}: {exc}")
+    history = None
+    if history_dir is not None:
+        try:
+            ds = read_dataset(history_dir, (*surrogate.features_, *surrogate.outputs_))
+        except DatasetError as exc:
+            fail(f"--history {history_dir}: {exc}")
+        k = len(surrogate.features_)
+        same = ds.fingerprint == surrogate.dataset_fingerprint_
+        runs = ds.index(surrogate.split_.train if same else None)[:24]
+        history = ([ds.data[i][:, :k] for i in runs], [ds.data[i][:, k:] for i in runs])
+    return FusionBank(surrogate, crane, history=history)
 
 
 def serve(
@@ -63,6 +88,22 @@ def serve(
     advice: Annotated[
         bool, typer.Option("--advice/--no-advice", help="Publish torque and speed advice.")
     ] = True,
+    fusion: Annotated[
+        bool,
+        typer.Option(
+            "--fusion/--no-fusion",
+            help="Data-model fusion per crane: filtered sensors, physics correction, drift "
+            "detection and retraining (needs a surrogate --model).",
+        ),
+    ] = False,
+    history: Annotated[
+        Path | None,
+        typer.Option(
+            "--history",
+            metavar="DATASET_DIR",
+            help="With --fusion: the training dataset, mixed into retraining.",
+        ),
+    ] = None,
 ) -> None:
     """Receive sensor datagrams, judge every crane, publish and store the verdicts."""
     config = ServiceConfig(
@@ -77,7 +118,11 @@ def serve(
         fail(f"--rate {rate} and --stale-periods {stale_periods} must be positive")
     with user_errors():
         spec = load_crane(crane)
-        estimator = load_estimator(model, spec, rate)
+        if history is not None and not fusion:
+            fail("--history is used with --fusion only")
+        estimator = (
+            load_fusion(model, spec, history) if fusion else load_estimator(model, spec, rate)
+        )
         advisor = Advisor(spec) if advice else None
     try:
         store = SQLiteStore(db, [c.name for c in proto.CHANNELS], list(VERDICT_COLUMNS))
@@ -90,7 +135,7 @@ def serve(
 
 
 async def _run(
-    estimator: Estimator,
+    estimator: Estimator | FusionBank,
     crane: CraneSpec,
     store: SQLiteStore,
     config: ServiceConfig,
@@ -112,9 +157,10 @@ async def _run(
         if (service.http_address)
         else ""
     )
+    fused = ", data-model fusion" if service.fusing else ""
     out.print(
         f"cranesense serve: UDP on {host}:{port}{web}, model version "
-        f"{estimator.version}; Ctrl-C stops",
+        f"{estimator.version}{fused}; Ctrl-C stops",
         markup=False,
     )
     done = asyncio.Event()

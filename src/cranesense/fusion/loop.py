@@ -166,7 +166,8 @@ class Fusion:
         self.config = cfg = config or FusionConfig()
         self.crane = crane
         self._model = model
-        self._stepper = Stepper(model)
+        # built on first use: a caller that steps the model itself never needs one
+        self._stepper: Stepper | None = None
         self._features = tuple(model.features_)
         self._rate = float(model.sample_rate_)
         self._x_lo, self._x_hi = _input_range(model)
@@ -212,6 +213,7 @@ class Fusion:
         self._t = -math.inf
         self._x = np.zeros(len(self._features))
         self._waiting = True
+        self._pending: tuple[Sample, tuple[str, ...], np.ndarray] | None = None
         self._young = max(cfg.window // 3, cfg.consecutive)
         self.events: list[Event] = []
 
@@ -262,7 +264,21 @@ class Fusion:
 
     def update(self, sample: Sample) -> Estimate:
         """One model step: filter, estimate, verify, manage retraining."""
-        cfg = self.config
+        x, restart = self.prepare(sample)
+        if self._stepper is None:
+            self._stepper = Stepper(self._model)
+        if restart:
+            self._stepper.reset()
+        return self.complete(None if x is None else self._stepper.update(x))
+
+    def prepare(self, sample: Sample) -> tuple[np.ndarray | None, bool]:
+        """First half of :meth:`update`: filter the readings, give the surrogate's inputs.
+
+        Returns the inputs (filtered, SI; None while the model waits for every input of a new
+        move) and whether the surrogate's recurrent state restarts from rest at this step. A
+        caller that steps the surrogate itself (batched over cranes) then calls
+        :meth:`complete` with its outputs for :attr:`model`.
+        """
         t = sample.time
         self._t = t
         self.pre.step(sample)
@@ -278,18 +294,35 @@ class Fusion:
         x = np.clip(x, self._x_lo, self._x_hi)
         self._x = x
         nominal = self._nominal(sample.payload_mass)
+        restart = False
         if self._waiting and all(
             pre.channels[n].started for n in self._features if n in pre.channels
         ):
             self._waiting = False
-            self._stepper.reset()
-        waiting = self._waiting
+            restart = True
+        self._pending = (sample, flags, nominal)
+        # priming the recurrent state on stale inputs would bias the whole move: until every
+        # input has been read in this move (at most 0.25 s) the model waits
+        return (None if self._waiting else x), restart
+
+    def complete(self, y: np.ndarray | None) -> Estimate:
+        """Second half of :meth:`update`: correct, verify and manage retraining.
+
+        ``y`` is the surrogate's six outputs for the inputs :meth:`prepare` gave (None when it
+        gave none).
+        """
+        if self._pending is None:
+            raise RuntimeError("complete() without a prepare() before it")
+        sample, flags, nominal = self._pending
+        self._pending = None
+        cfg = self.config
+        t = sample.time
+        pre = self.pre
+        x = self._x
+        waiting = y is None
         if waiting:
-            # priming the recurrent state on stale inputs would bias the whole move: until every
-            # input has been read in this move (at most 0.25 s) the model waits
             y = np.array([*nominal, 0.0, 0.0])
-        else:
-            y = self._stepper.update(x)
+        y = np.asarray(y, dtype=float)
         gaps_ok = np.array([pre.usable(g) for g in GAPS])
         g_f = np.array([pre.value(g) for g in GAPS])
         raw = np.array(

@@ -1,6 +1,9 @@
 """The sensor emulator: plays a run's channels as a real UDP stream, with faults.
 
-Channels are resampled to the emulator's rate from the run's time base. Faults (all seeded):
+Channels are resampled to the emulator's rate from the run's time base, all of them in every
+datagram; :meth:`Emulator.from_plant` plays the fusion plant instead: each sensor at its own
+rate with its noise and faults, a datagram per reading instant carrying the channels read then
+and the PLC's ``move_number``. Faults (all seeded):
 ``drop`` (fraction of datagrams lost), ``duplicate``, ``reorder`` (swap with the next),
 ``corrupt`` (flip one byte), ``nan`` (one channel NaN), ``stop-after`` (seconds, then silence).
 Times in s.
@@ -15,6 +18,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from cranesense.fusion.plant import PlantRun
 from cranesense.stream import protocol as proto
 
 
@@ -90,18 +94,60 @@ class Emulator:
         self.seed = seed
         n = int(np.floor(self.duration * rate + 1e-9)) + 1
         self.times = np.arange(n) / rate
-        self.names = [c.name for c in proto.CHANNELS if c.name in channels]
-        self._values = np.column_stack(
-            [
-                np.interp(self.times + t[0], t, np.asarray(channels[c], dtype=float))
-                for c in self.names
-            ]
+        names = [c.name for c in proto.CHANNELS if c.name in channels]
+        values = np.column_stack(
+            [np.interp(self.times + t[0], t, np.asarray(channels[c], dtype=float)) for c in names]
         )
+        self._frames: list[dict[str, float]] = [
+            dict(zip(names, map(float, row), strict=True)) for row in values
+        ]
+
+    @classmethod
+    def from_plant(
+        cls,
+        run: PlantRun,
+        crane_ids: Sequence[int] = (1,),
+        key: bytes | None = None,
+        faults: Faults | None = None,
+        seed: int = 0,
+    ) -> Emulator:
+        """The fusion plant's sensor stream: each reading when its sensor takes it.
+
+        Readings that fall into one model step of the run are spread evenly over that step,
+        each instant a datagram with the channels read then, ``payload_mass`` (the declared
+        hoisted mass) and ``move_number``.
+        """
+        self = cls.__new__(cls)
+        self.crane_ids = tuple(crane_ids)
+        self.key = key
+        self.faults = faults if faults is not None else Faults()
+        self.seed = seed
+        dt = 1.0 / run.rate
+        times: list[float] = []
+        frames: list[dict[str, float]] = []
+        for sample, move in zip(run.samples(), run.move, strict=True):
+            m = max((len(v) for v in sample.readings.values()), default=0)
+            for i in range(m):
+                # a channel with fewer readings than the fastest gives its newest ones last
+                frame = {
+                    ch: float(v[i - (m - len(v))])
+                    for ch, v in sample.readings.items()
+                    if i >= m - len(v)
+                }
+                frame["payload_mass"] = sample.payload_mass
+                frame["move_number"] = float(move)
+                times.append(sample.time - (m - 1 - i) * dt / m - float(run.time[0]))
+                frames.append(frame)
+        self.times = np.asarray(times)
+        self.duration = float(self.times[-1]) if times else 0.0
+        self.rate = len(frames) / max(self.duration, dt)  # datagrams per second per crane
+        self._frames = frames
+        return self
 
     @property
     def n_samples(self) -> int:
         """Samples per crane (before faults)."""
-        return self.times.size
+        return len(self._frames)
 
     def datagrams(self, start: float) -> Iterator[tuple[float, int, bytes]]:
         """``(send time offset [s], crane id, datagram)`` in send order; ``start`` is the
@@ -113,9 +159,10 @@ class Emulator:
             if f.stop_after is not None and t > f.stop_after:
                 break
             for cid in self.crane_ids:
-                values = dict(zip(self.names, map(float, self._values[k]), strict=True))
+                values = dict(self._frames[k])
                 if f.nan and rng.random() < f.nan:
-                    values[self.names[int(rng.integers(len(self.names)))]] = float("nan")
+                    names = list(values)
+                    values[names[int(rng.integers(len(names)))]] = float("nan")
                 data = proto.encode_sample(proto.Sample(cid, k, start + t, values), self.key)
                 if f.corrupt and rng.random() < f.corrupt:
                     i = int(rng.integers(len(data)))

@@ -66,6 +66,7 @@ CHANNELS: tuple[Channel, ...] = (
     Channel(17, "rail_gap_RR", "m", -0.1, 0.5),
     Channel(18, "trolley_x", "m", -1.0e4, 1.0e4),
     Channel(19, "gantry_y", "m", -1.0e5, 1.0e5),
+    Channel(20, "move_number", "1", 0.0, 1.6e7),
 )
 CHANNEL_BY_NAME = {c.name: c for c in CHANNELS}
 

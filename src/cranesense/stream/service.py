@@ -1,9 +1,10 @@
 """The real-time service: UDP in, one session per crane, batched model steps, verdicts out.
 
 Per datagram: decode and check (:mod:`cranesense.stream.protocol`), admit its sequence number,
-store it, hold its values. A crane whose model step is due (its sensor time has advanced by a
-model period) joins the next batch; the batch runs on the next turn of the event loop, so the
-verdict follows the datagram by the processing time alone. A crane with no valid sample for
+store it, hold its values. A crane whose model step is due (its sensor time has reached the next
+step of its model clock: :meth:`~cranesense.stream.session.Session.step_due`) joins the next
+batch; the batch runs on the next turn of the event loop, so the verdict follows the datagram by
+the processing time alone. A crane with no valid sample for
 ``stale_periods`` sample periods is reported UNKNOWN, never SAFE, and so is one whose data or
 model failed. Times in s.
 """
@@ -12,6 +13,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import math
 import socket
 import time
@@ -26,6 +28,8 @@ from prometheus_client import CollectorRegistry, Gauge, Histogram, generate_late
 from prometheus_client import Counter as PromCounter
 
 from cranesense.fusion import Estimator, NominalLoads
+from cranesense.fusion.bank import Fused, FusionBank
+from cranesense.fusion.plant import Sample as FusionSample
 from cranesense.safety import Verdict
 from cranesense.safety.batch import assess_batch
 from cranesense.spec import WHEELS, CraneSpec
@@ -119,11 +123,17 @@ class _Metrics:
 
 
 class CraneService:
-    """The service; ``await start()``, then ``await stop()`` (or run :func:`serve`)."""
+    """The service; ``await start()``, then ``await stop()`` (or run :func:`serve`).
+
+    With a :class:`~cranesense.fusion.bank.FusionBank` as the estimator every crane runs the
+    data-model fusion loop: all its readings are filtered, the wheel loads are the fused
+    estimate, drift, retraining and model swaps are stored as events, and a sensor the model
+    needs that is dead or stuck makes the verdict UNKNOWN.
+    """
 
     def __init__(
         self,
-        estimator: Estimator,
+        estimator: Estimator | FusionBank,
         crane: CraneSpec,
         store: SQLiteStore,
         config: ServiceConfig | None = None,
@@ -202,9 +212,16 @@ class CraneService:
             await self._http.cleanup()
         if self._out is not None:
             self._out.close()
+        if self.fusing:
+            self.estimator.close()
         self.store.add_event(EventRow(time.time(), None, "stop", {}))
         await asyncio.to_thread(self.store.flush)
         self.stopped.set()
+
+    @property
+    def fusing(self) -> bool:
+        """Whether the cranes run the data-model fusion loop."""
+        return isinstance(self.estimator, FusionBank)
 
     def swap_estimator(self, estimator: Estimator) -> None:
         """Put a new model in service; every crane's recurrent state restarts."""
@@ -241,7 +258,9 @@ class CraneService:
             return
         session = self.sessions.get(msg.crane_id)
         if session is None:
-            session = self.sessions[msg.crane_id] = Session(msg.crane_id, self.config.window)
+            session = self.sessions[msg.crane_id] = Session(
+                msg.crane_id, self.config.window, keep_readings=self.fusing
+            )
             self.metrics.sessions.set(len(self.sessions))
         why = session.admit(msg.sequence)
         if why is not None:
@@ -257,9 +276,7 @@ class CraneService:
             return
         if was_stale:
             self.store.add_event(EventRow(time.time(), msg.crane_id, "fresh", {}))
-        period = 1.0 / self.estimator.sample_rate
-        if msg.timestamp - session.last_step_time >= 0.5 * period:
-            session.last_step_time = msg.timestamp
+        if session.step_due(msg.timestamp, 1.0 / self.estimator.sample_rate):
             self._due.setdefault(msg.crane_id, received)
             if not self._scheduled:
                 self._scheduled = True
@@ -281,6 +298,9 @@ class CraneService:
             values = self.sessions[cid].values
             missing = [f for f in features if f not in values]
             if missing:
+                if self.fusing:  # the loop starts once every input has been read
+                    self.sessions[cid].take_steps()
+                    self.sessions[cid].take_readings()
                 self._emit(
                     cid,
                     Verdict.UNKNOWN,
@@ -294,8 +314,13 @@ class CraneService:
             rows.append([values[f] for f in features])
         if not ready:
             return
+        fused: list[Fused] | None = None
         try:
-            y = np.asarray(self.estimator.step(ready, np.asarray(rows, dtype=np.float32)))
+            if self.fusing:
+                fused = self._fuse(ready)
+                y = np.array([f.outputs for f in fused])
+            else:
+                y = np.asarray(self.estimator.step(ready, np.asarray(rows, dtype=np.float32)))
             failed = None if y.shape == (len(ready), len(self.estimator.outputs)) else "shape"
         except Exception as exc:  # a failed model must give UNKNOWN, not stop the service
             y, failed = None, f"{type(exc).__name__}: {exc}"
@@ -324,7 +349,81 @@ class CraneService:
                 verdict, criteria = Verdict.UNKNOWN, ("model_failed",)
                 reasons = ["model failed (non-finite output)"]
             out = dict(zip(self.estimator.outputs, map(float, y[i]), strict=True))
+            if fused is not None:
+                verdict, criteria, reasons = self._fusion_verdict(
+                    cid, fused[i], verdict, criteria, list(reasons)
+                )
             self._emit(cid, verdict, criteria, reasons, out, due[cid], nominals[i])
+
+    def _fuse(self, ready: list[int]) -> list[Fused]:
+        """The fusion steps due for the ready cranes, each from the readings up to its time.
+
+        A crane with several steps due (a late batch) takes them all, in order: its model keeps
+        to its own clock. The result is each crane's last step, with the events of all of them.
+        """
+        beam = self.crane.hoist.lifting_beam_mass
+        steps = {
+            cid: self.sessions[cid].take_steps() or [self.sessions[cid].sensor_time]
+            for cid in ready
+        }
+        last: dict[int, Fused] = {}
+        events: dict[int, list] = {cid: [] for cid in ready}
+        for r in range(max(len(v) for v in steps.values())):
+            keys = [cid for cid in ready if len(steps[cid]) > r]
+            samples = []
+            for cid in keys:
+                s, t = self.sessions[cid], steps[cid][r]
+                mass = s.values.get("payload_mass", beam)
+                samples.append(FusionSample(t, s.take_readings(t), mass))
+            for cid, f in zip(keys, self.estimator.fuse(keys, samples), strict=True):
+                last[cid] = f
+                events[cid].extend(f.events)
+        return [dataclasses.replace(last[cid], events=tuple(events[cid])) for cid in ready]
+
+    def _fusion_verdict(
+        self,
+        cid: int,
+        f: Fused,
+        verdict: Verdict,
+        criteria: tuple[str, ...],
+        reasons: list[str],
+    ) -> tuple[Verdict, tuple[str, ...], list[str]]:
+        """Fold one crane's fusion state into its verdict; store the loop's events."""
+        session = self.sessions[cid]
+        session.model_version = (self.estimator.version + f.model_version - 1) & 0xFFFF
+        now = time.time()
+        for e in f.events:
+            self.store.add_event(
+                EventRow(now, cid, e.kind, {"message": e.message, "sensor_time": e.time})
+            )
+            if e.kind == "swapped":
+                self.metrics.swaps.inc()
+        est = f.estimate
+        session.fusion = {
+            "model_version": f.model_version,
+            "window_error": float(est.window_error),
+            "drift_detected": f.drift_detected,
+            "retraining": f.retraining,
+            "flags": list(est.flags),
+            "surrogate_wheel_load": dict(zip(WHEELS, map(float, est.surrogate[:4]), strict=True)),
+            "physics_wheel_load": dict(zip(WHEELS, map(float, est.physics), strict=True)),
+        }
+        inputs = set(self.estimator.features)
+        broken = [
+            fl for fl in est.flags
+            if fl.split(":")[0] in inputs and fl.endswith(("dead", "stuck"))
+        ]
+        if broken:
+            return (
+                Verdict.UNKNOWN,
+                ("invalid_data",),
+                [f"sensor {fl} (a model input)" for fl in broken],
+            )
+        if est.flags:
+            reasons.append(f"degraded: {', '.join(est.flags)}")
+        if f.drift_detected:
+            reasons.append(f"model drift: window error {est.window_error:.3f}")
+        return verdict, criteria, reasons
 
     def _emit(
         self,
@@ -353,12 +452,14 @@ class CraneService:
             "reasons": reasons,
             "indicators": indicators,
             "nominal_wheel_load": nominal or {},
-            "model_version": self.estimator.version,
+            "model_version": self._model_version(session),
             "data_age": age,
             "sensor_time": session.sensor_time,
             "issued": time.time(),
             "advice": advice,
         }
+        if session.fusion is not None:
+            session.verdict["fusion"] = session.fusion
         self.metrics.verdicts.labels(verdict.value).inc()
         if math.isfinite(received):
             self.metrics.latency.observe(now - received)
@@ -370,7 +471,7 @@ class CraneService:
                     time.time(),
                     verdict.value,
                     criteria,
-                    self.estimator.version,
+                    self._model_version(session),
                     {
                         **indicators,
                         **advised,
@@ -389,11 +490,16 @@ class CraneService:
                 time.time(),
                 proto.Verdict[verdict.value],
                 tuple(c for c in criteria if c in proto.CRITERIA),
-                self.estimator.version,
+                self._model_version(session),
                 {**indicators, **advised, "data_age": age},
                 flags,
             )
             self._out.sendto(proto.encode_verdict(msg, self.config.key))
+
+    def _model_version(self, session: Session) -> int:
+        """The number of the model judging a crane (a fused crane's changes on each swap)."""
+        v = session.model_version
+        return self.estimator.version if v is None else v
 
     def _advise(self, cid: int, session: Session) -> dict | None:
         """The advisor's latest advice for a crane, refreshed from its held values."""
@@ -471,7 +577,7 @@ class CraneService:
                 "criteria": [],
                 "reasons": ["no verdict yet"],
                 "indicators": {},
-                "model_version": self.estimator.version,
+                "model_version": self._model_version(session),
             }
         )
         v["data_age"] = session.age(self.clock())

@@ -28,17 +28,25 @@ class Session:
     window
         How far back (in sequence numbers) a datagram may arrive out of order and still be
         accepted; older ones are ``late``.
+    keep_readings
+        Keep every reading until :meth:`take_readings` (the fusion loop filters them all),
+        not only the newest value of each channel.
     """
 
     crane_id: int
     window: int = 64
+    keep_readings: bool = False
     newest: int | None = None
     values: dict[str, float] = field(default_factory=dict)
     sensor_time: float = float("nan")
     received: float = float("-inf")
-    last_step_time: float = float("-inf")
+    next_step_time: float = float("-inf")
     verdict: dict | None = None
     stale: bool = False
+    model_version: int | None = None
+    fusion: dict | None = None
+    readings: dict[str, deque[tuple[float, float]]] = field(default_factory=dict)
+    steps: list[float] = field(default_factory=list)
     _seen: deque[int] = field(default_factory=deque)
     _seen_set: set[int] = field(default_factory=set)
 
@@ -65,7 +73,51 @@ class Session:
         self.newest = sequence
         self.sensor_time = sensor_time
         self.values.update(values)
+        if self.keep_readings:
+            for name, v in values.items():
+                held = self.readings.get(name)
+                if held is None:
+                    held = self.readings[name] = deque()
+                held.append((sensor_time, v))
         return True
+
+    def step_due(self, sensor_time: float, period: float) -> bool:
+        """Whether a model step is due at ``sensor_time`` (the newest sample's time) [s].
+
+        Steps keep to a clock of ``period`` anchored at the first sample, so a stream faster
+        than the model (100 Hz samples, a 50 Hz model) steps the model at its own rate; a
+        sample up to a tenth of a period early counts as on time (timestamps of 1.7e9 s carry
+        rounding and jitter), and after a gap the clock restarts at the sample. With
+        ``keep_readings`` each due step's time is queued for :meth:`take_steps`.
+        """
+        if sensor_time < self.next_step_time - 0.1 * period:
+            return False
+        if sensor_time - self.next_step_time > period:
+            self.next_step_time = sensor_time + period
+        else:
+            self.next_step_time += period
+        if self.keep_readings:
+            self.steps.append(sensor_time)
+        return True
+
+    def take_steps(self) -> list[float]:
+        """The sensor times of the steps due since the last call, oldest first."""
+        out, self.steps = self.steps, []
+        return out
+
+    def take_readings(self, until: float = float("inf")) -> dict[str, tuple[float, ...]]:
+        """The readings held up to sensor time ``until`` [s], per channel, oldest first.
+
+        Later ones (already received when a step is judged late) stay for the next step.
+        """
+        out: dict[str, tuple[float, ...]] = {}
+        for name, held in self.readings.items():
+            taken = []
+            while held and held[0][0] <= until:
+                taken.append(held.popleft()[1])
+            if taken:
+                out[name] = tuple(taken)
+        return out
 
     def age(self, now: float) -> float:
         """Seconds since the last valid sample was received."""

@@ -1,0 +1,195 @@
+"""The settlement experiment through the real service, and how many fused cranes one core holds.
+
+1. Settlement: the fusion plant with a fault (default 5 mm under RL from 60 s, 600 s of moves)
+   played over UDP on 127.0.0.1 into a :class:`~cranesense.stream.service.CraneService` whose
+   cranes run the data-model fusion loop (:class:`~cranesense.fusion.bank.FusionBank`), paced at
+   ``--speed`` times real time. The fused wheel loads the service judged on are scored against
+   the plant's true loads (mean absolute error over the wheels, fraction of the nominal load),
+   with the surrogate alone and the physics model alone beside them; detection and swap times
+   are the service's stored events.
+2. Capacity: K fault-free plant cranes in real time for S seconds: datagrams lost and the
+   receipt-to-verdict latency, for each K of ``--cranes``.
+
+Usage: ``python benchmarks/bench_service_fusion.py MODEL_DIR [DATASET_DIR] [--speed 5]
+[--cranes 5,10,20] [--seconds 20]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import math
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from common import cpu_name
+from cranesense.fusion.bank import FusionBank
+from cranesense.fusion.plant import Plant
+from cranesense.scenario import parse_faults
+from cranesense.spec import load_crane
+from cranesense.store.database import SQLiteStore
+from cranesense.stream import protocol as proto
+from cranesense.stream.emulator import Emulator
+from cranesense.stream.service import VERDICT_COLUMNS, CraneService, ServiceConfig
+
+
+class RecordingService(CraneService):
+    """The service, keeping every fused step it judged (sensor time, fused, surrogate)."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.record: dict[int, list[tuple[float, np.ndarray, np.ndarray]]] = {}
+
+    def _fusion_verdict(self, cid, f, *args):
+        est = f.estimate
+        self.record.setdefault(cid, []).append(
+            (est.time, est.wheel_loads.copy(), est.surrogate[:4].copy())
+        )
+        return super()._fusion_verdict(cid, f, *args)
+
+
+def _service(bank, crane, folder: Path) -> tuple[RecordingService, SQLiteStore]:
+    store = SQLiteStore(folder / "svc.db", [c.name for c in proto.CHANNELS], list(VERDICT_COLUMNS))
+    config = ServiceConfig(listen=("127.0.0.1", 0), http=None, stale_periods=50.0)
+    return RecordingService(bank, crane, store, config), store
+
+
+async def settlement(model, crane, history, faults, duration, onset, speed, folder) -> dict:
+    run = Plant(crane, parse_faults(faults, onset=onset), model_rate=model.sample_rate_).run(
+        duration
+    )
+    emulator = Emulator.from_plant(run, crane_ids=[1])
+    bank = FusionBank(model, crane, history=history)
+    service, store = _service(bank, crane, folder)
+    await service.start()
+    wall = time.perf_counter()
+    sent = await emulator.play(service.listen_address, speed=speed)
+    await asyncio.sleep(0.5)
+    latency = service.latency_quantiles()
+    await service.stop()
+    wall = time.perf_counter() - wall
+    events = [e for e in store.events() if e["source"] == 1]
+    committed = store.committed["samples"]
+    store.close()
+
+    rec = service.record[1]
+    t_sensor = np.array([r[0] for r in rec])
+    start = t_sensor[0] - (emulator.times[0] + run.time[0])  # the first sample steps at once
+    t = t_sensor - start
+    j = np.clip(np.searchsorted(run.time, t - 1e-6), 0, run.time.size - 1)
+    nominal = float(np.mean(run.nominal))
+    fused = np.array([r[1] for r in rec])
+    alone = np.array([r[2] for r in rec])
+
+    def err(x: np.ndarray) -> np.ndarray:
+        return np.mean(np.abs(x - run.truth[j]), axis=1) / nominal
+
+    def when(kind: str) -> float | None:
+        for e in events:
+            if e["kind"] == kind and e["detail"]["sensor_time"] - start >= onset:
+                return float(e["detail"]["sensor_time"] - start)
+        return None
+
+    detected, swapped = when("drift"), when("swapped")
+    after = (t >= (swapped if swapped is not None else onset)) & run.faulty[j]
+    return {
+        "fault": faults,
+        "plant_seconds": duration,
+        "wall_seconds": wall,
+        "datagrams_sent": sent,
+        "samples_committed": committed,
+        "steps_judged": len(rec),
+        "detected_at": detected,
+        "swapped_at": swapped,
+        "events": [(e["kind"], e["detail"].get("message")) for e in events],
+        "fused_error": float(np.mean(err(fused)[after])),
+        "surrogate_error": float(np.mean(err(alone)[after])),
+        "physics_error": float(
+            np.mean(np.mean(np.abs(run.physics[j] - run.truth[j]), axis=1)[after]) / nominal
+        ),
+        "latency_p50_ms": 1e3 * latency["p50"],
+        "latency_p99_ms": 1e3 * latency["p99"],
+    }
+
+
+async def capacity(model, crane, cranes: int, seconds: float, folder: Path) -> dict:
+    bank = FusionBank(model, crane)
+    service, store = _service(bank, crane, folder)
+    await service.start()
+    run = Plant(crane, model_rate=model.sample_rate_, seed=1).run(seconds)
+    emulator = Emulator.from_plant(run, crane_ids=range(1, cranes + 1))
+    cpu0 = time.process_time()
+    wall = time.perf_counter()
+    sent = await emulator.play(service.listen_address, speed=1.0)
+    await asyncio.sleep(0.5)
+    wall = time.perf_counter() - wall
+    cpu = time.process_time() - cpu0
+    latency = service.latency_quantiles()
+    accepted = service.accepted
+    await service.stop()
+    store.close()
+    return {
+        "cranes": cranes,
+        "datagrams_per_s": sent / seconds,
+        "lost": sent - accepted,
+        "latency_p50_ms": 1e3 * latency["p50"],
+        "latency_p99_ms": 1e3 * latency["p99"],
+        "cpu_share": cpu / wall,
+    }
+
+
+def main() -> None:
+    from cranesense.surrogate import load_model, read_dataset
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("model")
+    ap.add_argument("dataset", nargs="?")
+    ap.add_argument("--fault", action="append", default=None)
+    ap.add_argument("--duration", type=float, default=600.0)
+    ap.add_argument("--onset", type=float, default=60.0)
+    ap.add_argument("--speed", type=float, default=5.0)
+    ap.add_argument("--cranes", default="5,10,20")
+    ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--out", default="/tmp/bench-service-fusion.json")
+    args = ap.parse_args()
+
+    crane = load_crane()
+    model = load_model(args.model, spec_hash=crane.spec_hash())
+    history = None
+    if args.dataset:
+        ds = read_dataset(args.dataset, (*model.features_, *model.outputs_))
+        k = len(model.features_)
+        runs = ds.index(model.split_.train)[:24]
+        history = ([ds.data[i][:, :k] for i in runs], [ds.data[i][:, k:] for i in runs])
+    faults = args.fault or ["settlement=RL:0.005"]
+    print(f"{cpu_name()}, {os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}")
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp) / "settlement"
+        folder.mkdir()
+        res = asyncio.run(
+            settlement(model, crane, history, faults, args.duration, args.onset, args.speed, folder)
+        )
+        print(json.dumps(res, indent=1, default=str))
+        rows = []
+        for k in (int(v) for v in args.cranes.split(",") if v):
+            (Path(tmp) / f"c{k}").mkdir()
+            rows.append(asyncio.run(capacity(model, crane, k, args.seconds, Path(tmp) / f"c{k}")))
+            r = rows[-1]
+            print(
+                f"{k:3d} fused cranes: {r['datagrams_per_s']:7.0f} datagrams/s, lost {r['lost']}, "
+                f"p50 {r['latency_p50_ms']:.1f} ms, p99 {r['latency_p99_ms']:.1f} ms, "
+                f"CPU {100 * r['cpu_share']:.0f}% of a core"
+            )
+    for name in ("physics_error", "surrogate_error", "fused_error"):
+        v = res[name]
+        print(f"{name}: {'n/a' if not math.isfinite(v) else f'{100 * v:.1f}%'}")
+    Path(args.out).write_text(json.dumps({"settlement": res, "capacity": rows}, default=str))
+
+
+if __name__ == "__main__":
+    main()
