@@ -274,7 +274,8 @@ def main() -> None:
             print(
                 f"load: {r['cranes']} cranes at 100 Hz ({r['rate']:,.0f} datagrams/s) for "
                 f"{args.seconds:g} s: {r['lost']} of {r['sent']} lost, latency p50 "
-                f"{r['p50_ms']:.2f} ms, p99 {r['p99_ms']:.2f} ms, service CPU {r['cpu']:.0%}"
+                f"{r['p50_ms']:.2f} ms, p99 {r['p99_ms']:.2f} ms, service CPU {r['cpu']:.0%}, "
+                f"rejected {r['rejected']}"
             )
             for cranes in (int(c) for c in args.ramp.split(",") if c):
                 r = load_run(service, folder, cranes, 10.0)

@@ -44,13 +44,22 @@ class RecordingService(CraneService):
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
         self.record: dict[int, list[tuple[float, np.ndarray, np.ndarray]]] = {}
+        self.timeline: list[tuple[float, float, bool]] = []  # wall, latency, retraining
+        self._retraining = False
 
     def _fusion_verdict(self, cid, f, *args):
         est = f.estimate
         self.record.setdefault(cid, []).append(
             (est.time, est.wheel_loads.copy(), est.surrogate[:4].copy())
         )
+        self._retraining = f.retraining
         return super()._fusion_verdict(cid, f, *args)
+
+    def _emit(self, *args, **kwargs):
+        n = len(self._latencies)
+        super()._emit(*args, **kwargs)
+        if len(self._latencies) > n:
+            self.timeline.append((time.perf_counter(), self._latencies[-1], self._retraining))
 
 
 def _service(bank, crane, folder: Path) -> tuple[RecordingService, SQLiteStore]:
@@ -96,6 +105,14 @@ async def settlement(model, crane, history, faults, duration, onset, speed, fold
         return None
 
     detected, swapped = when("drift"), when("swapped")
+    lat = np.array([x[1] for x in service.timeline])
+    busy = np.array([x[2] for x in service.timeline])
+
+    def p99(sel: np.ndarray) -> float | None:
+        return 1e3 * float(np.quantile(lat[sel], 0.99)) if sel.any() else None
+
+    worst = sorted(service.timeline, key=lambda x: -x[1])[:5]
+    t_wall0 = service.timeline[0][0]
     after = (t >= (swapped if swapped is not None else onset)) & run.faulty[j]
     return {
         "fault": faults,
@@ -114,6 +131,11 @@ async def settlement(model, crane, history, faults, duration, onset, speed, fold
         ),
         "latency_p50_ms": 1e3 * latency["p50"],
         "latency_p99_ms": 1e3 * latency["p99"],
+        "latency_p99_ms_retraining": p99(busy),
+        "latency_p99_ms_not_retraining": p99(~busy),
+        "worst_latencies": [
+            (round(w - t_wall0, 2), round(1e3 * v, 1), r) for w, v, r in worst
+        ],
     }
 
 
