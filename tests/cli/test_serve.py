@@ -63,6 +63,8 @@ def service(tmp_path):
             f"127.0.0.1:{udp}",
             "--http",
             f"127.0.0.1:{web}",
+            "--stale-periods",
+            "30",
         ],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,

@@ -230,3 +230,28 @@ def test_advice_is_published_with_the_verdicts(tmp_path, crane):
     assert "stop_recommended" in verdicts[-1].flags
     assert verdicts[0].flags == ()  # calm air at the start: no alarm yet
     assert np.isfinite(verdicts[-1].indicators["max_trolley_torque"])
+
+
+@pytest.mark.parametrize(("model_rate", "judged"), [(100.0, 60), (50.0, 30)])
+def test_a_backlog_is_judged_step_by_step_on_the_model_clock(
+    tmp_path, crane, runs, model_rate, judged
+):
+    # 60 samples at 100 Hz arrive before the loop gets to judge any: every model step due
+    # among them is judged, in order, none merged into another
+    async def main():
+        estimator = RailGapEstimator(crane, sample_rate=model_rate)
+        service, store, _, transport = await start(tmp_path, crane, estimator)
+        try:
+            for _, _, data in list(Emulator(runs["calm"], crane_ids=[1]).datagrams(1.8e9))[:60]:
+                service.datagram_received(data, ("127.0.0.1", 1))
+            await asyncio.sleep(0.05)
+        finally:
+            await stop(service, store, transport)
+
+    asyncio.run(main())
+    with SQLiteStore(tmp_path / "svc.db") as store:
+        verdicts = store.verdicts(1)
+    assert len(verdicts) == judged
+    assert all(v["verdict"] == "SAFE" for v in verdicts)
+    rl = [v["wheel_load_RL"] for v in verdicts]
+    assert len(set(rl)) > judged // 2  # each from its own step's values, not the newest

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import dataclasses
 import math
 import socket
 import time
@@ -291,16 +290,26 @@ class CraneService:
     def _process(self) -> None:
         self._scheduled = False
         due, self._due = self._due, {}
+        # a late batch (the loop was held up) finds several steps due for a crane: each is
+        # judged, in order, so the model keeps to its own clock and no step's verdict is lost
+        steps = {cid: self.sessions[cid].take_steps() for cid in due}
+        for cid, queued in steps.items():
+            if not queued:
+                s = self.sessions[cid]
+                queued.append((s.sensor_time, dict(s.values)))
+        for r in range(max((len(v) for v in steps.values()), default=0)):
+            self._judge({cid: v[r] for cid, v in steps.items() if len(v) > r}, due)
+
+    def _judge(self, steps: dict[int, tuple[float, dict[str, float]]], due: dict[int, float]):
+        """One model step for each crane of ``steps`` (sensor time, values then), and verdicts."""
         features = self.estimator.features
         ready: list[int] = []
         rows: list[list[float]] = []
-        for cid in due:
-            values = self.sessions[cid].values
+        for cid, (_, values) in steps.items():
             missing = [f for f in features if f not in values]
             if missing:
                 if self.fusing:  # the loop starts once every input has been read
-                    self.sessions[cid].take_steps()
-                    self.sessions[cid].take_readings()
+                    self.sessions[cid].take_readings(steps[cid][0])
                 self._emit(
                     cid,
                     Verdict.UNKNOWN,
@@ -314,10 +323,16 @@ class CraneService:
             rows.append([values[f] for f in features])
         if not ready:
             return
+        beam = self.crane.hoist.lifting_beam_mass
+        masses = [steps[c][1].get("payload_mass", beam) for c in ready]
         fused: list[Fused] | None = None
         try:
             if self.fusing:
-                fused = self._fuse(ready)
+                samples = [
+                    FusionSample(steps[c][0], self.sessions[c].take_readings(steps[c][0]), m)
+                    for c, m in zip(ready, masses, strict=True)
+                ]
+                fused = self.estimator.fuse(ready, samples)
                 y = np.array([f.outputs for f in fused])
             else:
                 y = np.asarray(self.estimator.step(ready, np.asarray(rows, dtype=np.float32)))
@@ -337,8 +352,7 @@ class CraneService:
             return
         col = {name: k for k, name in enumerate(self.estimator.outputs)}
         loads = y[:, [col[f"wheel_load_{w}"] for w in WHEELS]]
-        beam = self.crane.hoist.lifting_beam_mass
-        nominals = [self._nominal(self.sessions[c].values.get("payload_mass", beam)) for c in ready]
+        nominals = [self._nominal(m) for m in masses]
         n0 = np.array([[n[w] for w in WHEELS] for n in nominals])
         judged = assess_batch(
             loads, y[:, col["lateral_offset"]], y[:, col["vertical_lift"]], n0, self.crane.safety
@@ -354,31 +368,6 @@ class CraneService:
                     cid, fused[i], verdict, criteria, list(reasons)
                 )
             self._emit(cid, verdict, criteria, reasons, out, due[cid], nominals[i])
-
-    def _fuse(self, ready: list[int]) -> list[Fused]:
-        """The fusion steps due for the ready cranes, each from the readings up to its time.
-
-        A crane with several steps due (a late batch) takes them all, in order: its model keeps
-        to its own clock. The result is each crane's last step, with the events of all of them.
-        """
-        beam = self.crane.hoist.lifting_beam_mass
-        steps = {
-            cid: self.sessions[cid].take_steps() or [self.sessions[cid].sensor_time]
-            for cid in ready
-        }
-        last: dict[int, Fused] = {}
-        events: dict[int, list] = {cid: [] for cid in ready}
-        for r in range(max(len(v) for v in steps.values())):
-            keys = [cid for cid in ready if len(steps[cid]) > r]
-            samples = []
-            for cid in keys:
-                s, t = self.sessions[cid], steps[cid][r]
-                mass = s.values.get("payload_mass", beam)
-                samples.append(FusionSample(t, s.take_readings(t), mass))
-            for cid, f in zip(keys, self.estimator.fuse(keys, samples), strict=True):
-                last[cid] = f
-                events[cid].extend(f.events)
-        return [dataclasses.replace(last[cid], events=tuple(events[cid])) for cid in ready]
 
     def _fusion_verdict(
         self,

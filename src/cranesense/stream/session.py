@@ -46,7 +46,7 @@ class Session:
     model_version: int | None = None
     fusion: dict | None = None
     readings: dict[str, deque[tuple[float, float]]] = field(default_factory=dict)
-    steps: list[float] = field(default_factory=list)
+    steps: list[tuple[float, dict[str, float]]] = field(default_factory=list)
     _seen: deque[int] = field(default_factory=deque)
     _seen_set: set[int] = field(default_factory=set)
 
@@ -87,8 +87,8 @@ class Session:
         Steps keep to a clock of ``period`` anchored at the first sample, so a stream faster
         than the model (100 Hz samples, a 50 Hz model) steps the model at its own rate; a
         sample up to a tenth of a period early counts as on time (timestamps of 1.7e9 s carry
-        rounding and jitter), and after a gap the clock restarts at the sample. With
-        ``keep_readings`` each due step's time is queued for :meth:`take_steps`.
+        rounding and jitter), and after a gap the clock restarts at the sample. Each due
+        step's time and the values held then are queued for :meth:`take_steps`.
         """
         if sensor_time < self.next_step_time - 0.1 * period:
             return False
@@ -96,12 +96,11 @@ class Session:
             self.next_step_time = sensor_time + period
         else:
             self.next_step_time += period
-        if self.keep_readings:
-            self.steps.append(sensor_time)
+        self.steps.append((sensor_time, dict(self.values)))
         return True
 
-    def take_steps(self) -> list[float]:
-        """The sensor times of the steps due since the last call, oldest first."""
+    def take_steps(self) -> list[tuple[float, dict[str, float]]]:
+        """The steps due since the last call (sensor time, values held), oldest first."""
         out, self.steps = self.steps, []
         return out
 
