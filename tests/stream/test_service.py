@@ -87,8 +87,15 @@ def test_storm_danger_calm_safe_then_unknown_when_stale(tmp_path, crane, runs):
                 calm.play(service.listen_address, speed=FAST),
                 storm.play(service.listen_address, speed=FAST),
             )
-            await asyncio.sleep(service.config.stale_after + 0.2)
-            _, cranes = await get_json(service, "/cranes")
+            # UNKNOWN once the stale bound has passed since the last sample was judged; a
+            # loaded machine may still be judging the last steps when the emulator returns
+            deadline = asyncio.get_running_loop().time() + 5.0
+            while True:
+                await asyncio.sleep(service.config.stale_after + 0.1)
+                _, cranes = await get_json(service, "/cranes")
+                done = all(c["verdict"] == "UNKNOWN" for c in cranes)
+                if done or asyncio.get_running_loop().time() > deadline:
+                    break
             _, two = await get_json(service, "/cranes/2")
             health = await get_json(service, "/health")
             metrics = await get_json(service, "/metrics")

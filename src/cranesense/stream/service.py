@@ -4,7 +4,8 @@ Per datagram: decode and check (:mod:`cranesense.stream.protocol`), admit its se
 store it, hold its values. A crane whose model step is due (its sensor time has reached the next
 step of its model clock: :meth:`~cranesense.stream.session.Session.step_due`) joins the next
 batch; the batch runs on the next turn of the event loop, so the verdict follows the datagram by
-the processing time alone. A crane with no valid sample for
+the processing time alone. When the loop was held up, a batch judges every step that came due
+meanwhile, in order, each on the values held at its own time. A crane with no valid sample for
 ``stale_periods`` sample periods is reported UNKNOWN, never SAFE, and so is one whose data or
 model failed. Times in s.
 """
