@@ -16,7 +16,12 @@ from cranesense.spec import load_scenario
 from cranesense.store.database import SQLiteStore
 from cranesense.stream import protocol as proto
 from cranesense.stream.emulator import Emulator, Faults
-from cranesense.stream.service import VERDICT_COLUMNS, CraneService, ServiceConfig
+from cranesense.stream.service import (
+    VERDICT_COLUMNS,
+    CraneService,
+    ServiceConfig,
+    _grow_receive_buffer,
+)
 
 LOOPBACK = "127.0.0.1"
 FAST = 20.0  # times real time
@@ -31,8 +36,14 @@ def runs():
 
 
 class Collector(asyncio.DatagramProtocol):
+    """Verdict datagrams, in arrival order; a large receive buffer, as a control system's,
+    absorbs the burst of verdicts a late batch sends."""
+
     def __init__(self) -> None:
         self.messages: list[proto.Message] = []
+
+    def connection_made(self, transport) -> None:
+        _grow_receive_buffer(transport.get_extra_info("socket"), 8 << 20)
 
     def datagram_received(self, data: bytes, addr) -> None:
         msg = proto.decode(data)
@@ -233,7 +244,10 @@ def test_advice_is_published_with_the_verdicts(tmp_path, crane):
     assert advice["stop_recommended"] is True  # 27 m/s is beyond the wind alarm
     assert advice["wind_alarm"] == "alarm"
     assert any("wind" in r for r in advice["reasons"])
-    verdicts = [m for m in collector.messages if isinstance(m, proto.VerdictMessage)]
+    verdicts = sorted(
+        (m for m in collector.messages if isinstance(m, proto.VerdictMessage)),
+        key=lambda m: m.sequence,
+    )
     assert "stop_recommended" in verdicts[-1].flags
     assert verdicts[0].flags == ()  # calm air at the start: no alarm yet
     assert np.isfinite(verdicts[-1].indicators["max_trolley_torque"])
