@@ -32,9 +32,10 @@ def _pct(v: float | None) -> str:
 def main() -> None:
     from cranesense.fusion.experiment import plot_result, run_experiment
     from cranesense.fusion.loop import FusionConfig
+    from cranesense.fusion.retrain import load_history
     from cranesense.scenario import parse_faults
     from cranesense.spec import load_crane
-    from cranesense.surrogate import load_model, read_dataset
+    from cranesense.surrogate import load_model
 
     ap = argparse.ArgumentParser()
     ap.add_argument("model")
@@ -49,10 +50,7 @@ def main() -> None:
 
     crane = load_crane()
     model = load_model(args.model, spec_hash=crane.spec_hash())
-    ds = read_dataset(args.dataset, (*model.features_, *model.outputs_))
-    k = len(model.features_)
-    runs = ds.index(model.split_.train)[:24]
-    history = ([ds.data[i][:, :k] for i in runs], [ds.data[i][:, k:] for i in runs])
+    history = load_history(model, args.dataset)
     figures = Path(args.figures)
     results = {}
     for name, spec in CASES:

@@ -166,7 +166,8 @@ async def capacity(model, crane, cranes: int, seconds: float, folder: Path) -> d
 
 
 def main() -> None:
-    from cranesense.surrogate import load_model, read_dataset
+    from cranesense.fusion.retrain import load_history
+    from cranesense.surrogate import load_model
 
     ap = argparse.ArgumentParser()
     ap.add_argument("model")
@@ -182,12 +183,7 @@ def main() -> None:
 
     crane = load_crane()
     model = load_model(args.model, spec_hash=crane.spec_hash())
-    history = None
-    if args.dataset:
-        ds = read_dataset(args.dataset, (*model.features_, *model.outputs_))
-        k = len(model.features_)
-        runs = ds.index(model.split_.train)[:24]
-        history = ([ds.data[i][:, :k] for i in runs], [ds.data[i][:, k:] for i in runs])
+    history = load_history(model, args.dataset) if args.dataset else None
     faults = args.fault or ["settlement=RL:0.005"]
     print(f"{cpu_name()}, {os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}")
     with tempfile.TemporaryDirectory() as tmp:

@@ -84,9 +84,10 @@ def fusion_eval(
     """Run the plant with a fault against the nominal model: physics alone, surrogate alone
     and the fused estimate, with drift detection, retraining and the model swap."""
     from cranesense.fusion.experiment import plot_result, run_experiment
+    from cranesense.fusion.retrain import load_history
     from cranesense.scenario import FaultError, parse_faults
     from cranesense.spec import load_crane
-    from cranesense.surrogate import ArtifactError, DatasetError, load_model, read_dataset
+    from cranesense.surrogate import ArtifactError, DatasetError, load_model
 
     log = err_console()
     try:
@@ -107,14 +108,9 @@ def fusion_eval(
         history = None
         if dataset is not None:
             try:
-                ds = read_dataset(dataset, (*surrogate.features_, *surrogate.outputs_))
+                history = load_history(surrogate, dataset)
             except DatasetError as exc:
                 fail(str(exc))
-            k = len(surrogate.features_)
-            runs = ds.index(
-                surrogate.split_.train if ds.fingerprint == surrogate.dataset_fingerprint_ else None
-            )[:24]
-            history = ([ds.data[i][:, :k] for i in runs], [ds.data[i][:, k:] for i in runs])
         log.print(f"plant: {faults.label()} from {onset:g} s, {duration:g} s at {speed:g}x")
         res = run_experiment(surrogate, crane, faults, duration, seed, history=history, speed=speed)
         plot_result(res, plot)

@@ -41,7 +41,8 @@ def load_estimator(model: str, crane: CraneSpec, rate: float) -> Estimator:
 def load_fusion(model: str, crane: CraneSpec, history_dir: Path | None):
     """``--fusion``: every crane runs the data-model fusion loop on the surrogate ``model``."""
     from cranesense.fusion.bank import FusionBank
-    from cranesense.surrogate import ArtifactError, DatasetError, load_model, read_dataset
+    from cranesense.fusion.retrain import load_history
+    from cranesense.surrogate import ArtifactError, DatasetError, load_model
 
     if model == PHYSICS_MODEL:
         fail("--fusion needs a surrogate artifact as --model, not 'gaps'")
@@ -52,13 +53,9 @@ def load_fusion(model: str, crane: CraneSpec, history_dir: Path | None):
     history = None
     if history_dir is not None:
         try:
-            ds = read_dataset(history_dir, (*surrogate.features_, *surrogate.outputs_))
+            history = load_history(surrogate, history_dir)
         except DatasetError as exc:
             fail(f"--history {history_dir}: {exc}")
-        k = len(surrogate.features_)
-        same = ds.fingerprint == surrogate.dataset_fingerprint_
-        runs = ds.index(surrogate.split_.train if same else None)[:24]
-        history = ([ds.data[i][:, :k] for i in runs], [ds.data[i][:, k:] for i in runs])
     return FusionBank(surrogate, crane, history=history)
 
 

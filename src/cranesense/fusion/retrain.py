@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cranesense.fusion.verify import project_on_balance
-from cranesense.surrogate import SurrogateRegressor
+from cranesense.surrogate import SurrogateRegressor, read_dataset
 
 
 @dataclass
@@ -232,6 +232,26 @@ def fine_tune(job: RetrainJob) -> RetrainResult:
         n_train=len(train_idx),
         n_val=n_val,
     )
+
+
+HISTORY_RUNS = 24
+"""Historical training runs mixed into a retraining."""
+
+
+def load_history(
+    model: SurrogateRegressor, folder: str | os.PathLike[str], runs: int = HISTORY_RUNS
+) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Per-run ``(inputs, outputs)`` of the historical training set, for :class:`RetrainJob`.
+
+    From the model's own training split when ``folder`` is the dataset it was trained on,
+    else from the first runs of ``folder``. Raises
+    :class:`~cranesense.surrogate.DatasetError` for a folder that is not a usable dataset.
+    """
+    ds = read_dataset(folder, (*model.features_, *model.outputs_))
+    same = ds.fingerprint == model.dataset_fingerprint_
+    k = len(model.features_)
+    idx = ds.index(model.split_.train if same else None)[:runs]
+    return [ds.data[i][:, :k] for i in idx], [ds.data[i][:, k:] for i in idx]
 
 
 def _low_priority_worker() -> None:

@@ -86,21 +86,25 @@ class Emulator:
         if rate <= 0:
             raise ValueError(f"rate must be positive, got {rate}")
         t = np.asarray(channels["time"], dtype=float)
+        n = int(np.floor(float(t[-1] - t[0]) * rate + 1e-9)) + 1
+        times = np.arange(n) / rate
+        names = [c.name for c in proto.CHANNELS if c.name in channels]
+        values = np.column_stack(
+            [np.interp(times + t[0], t, np.asarray(channels[c], dtype=float)) for c in names]
+        )
+        frames = [dict(zip(names, map(float, row), strict=True)) for row in values]
+        self._start(times, frames, rate, crane_ids, key, faults, seed)
         self.duration = float(t[-1] - t[0])
+
+    def _start(self, times, frames, rate, crane_ids, key, faults, seed) -> None:
+        self.times = np.asarray(times, dtype=float)
+        self._frames: list[dict[str, float]] = frames
+        self.duration = float(self.times[-1]) if self.times.size else 0.0
         self.rate = rate
         self.crane_ids = tuple(crane_ids)
         self.key = key
         self.faults = faults if faults is not None else Faults()
         self.seed = seed
-        n = int(np.floor(self.duration * rate + 1e-9)) + 1
-        self.times = np.arange(n) / rate
-        names = [c.name for c in proto.CHANNELS if c.name in channels]
-        values = np.column_stack(
-            [np.interp(self.times + t[0], t, np.asarray(channels[c], dtype=float)) for c in names]
-        )
-        self._frames: list[dict[str, float]] = [
-            dict(zip(names, map(float, row), strict=True)) for row in values
-        ]
 
     @classmethod
     def from_plant(
@@ -117,11 +121,6 @@ class Emulator:
         each instant a datagram with the channels read then, ``payload_mass`` (the declared
         hoisted mass) and ``move_number``.
         """
-        self = cls.__new__(cls)
-        self.crane_ids = tuple(crane_ids)
-        self.key = key
-        self.faults = faults if faults is not None else Faults()
-        self.seed = seed
         dt = 1.0 / run.rate
         times: list[float] = []
         frames: list[dict[str, float]] = []
@@ -138,10 +137,10 @@ class Emulator:
                 frame["move_number"] = float(move)
                 times.append(sample.time - (m - 1 - i) * dt / m - float(run.time[0]))
                 frames.append(frame)
-        self.times = np.asarray(times)
-        self.duration = float(self.times[-1]) if times else 0.0
-        self.rate = len(frames) / max(self.duration, dt)  # datagrams per second per crane
-        self._frames = frames
+        self = cls.__new__(cls)
+        duration = times[-1] if times else 0.0
+        rate = len(frames) / max(duration, dt)  # datagrams per second per crane
+        self._start(times, frames, rate, crane_ids, key, faults, seed)
         return self
 
     @property
