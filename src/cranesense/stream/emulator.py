@@ -198,14 +198,10 @@ class Emulator:
         start = time.monotonic()
         try:
             for offset, _, data in self.datagrams(start_wall):
-                if speed is not None:
-                    delay = start + offset / speed - time.monotonic()
-                    if delay > 0:
-                        await asyncio.sleep(delay)
-                else:
-                    # asyncio reads one datagram per wake-up: give a receiver on this loop
-                    # its turn, or the socket buffer overflows
-                    await asyncio.sleep(0)
+                delay = 0.0 if speed is None else start + offset / speed - time.monotonic()
+                # even behind schedule (or unpaced) a receiver on this loop gets its turn
+                # between datagrams: a catch-up burst would overflow its socket buffer
+                await asyncio.sleep(max(delay, 0.0))
                 transport.sendto(data)
                 sent += 1
         finally:
