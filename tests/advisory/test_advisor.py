@@ -57,6 +57,49 @@ def test_refreshes_once_a_second_per_crane(advisor, crane):
     assert advisor.advice(1) is got[-1]
 
 
+def test_cranes_started_together_refresh_on_their_own_phases(advisor, crane):
+    # 20 cranes whose data begin at the same instant: each is advised at once, then every
+    # second on a phase of its own, so one step never recomputes them all
+    refreshed: dict[float, list[int]] = {}
+    for k in range(50):
+        t = k / 10.0
+        for cid in range(1, 21):
+            m = {"wind_speed": 5.0, "wind_direction": 0.0, "payload_mass": hoisted(crane)}
+            if advisor.update(cid, m, t) is not None:
+                refreshed.setdefault(t, []).append(cid)
+    assert sorted(refreshed[0.0]) == list(range(1, 21))
+    later = {t: c for t, c in refreshed.items() if t > 0}
+    assert max(len(c) for c in later.values()) <= 5  # of 20, two per step on average
+    for cid in range(1, 21):
+        times = [t for t, c in sorted(refreshed.items()) if cid in c]
+        assert np.all(np.diff(times) >= 1.0 - 1e-9)  # never more than once a second
+        assert times[1] <= 2.0 + 1e-9  # the second advice within two periods
+
+
+def test_wind_statistics_cover_exactly_the_last_window(advisor, crane):
+    # 130 s at 50 Hz of a wind that rises, gusts and turns: the reported mean, gustiness,
+    # 3-s gust and direction are those of the samples within the last 60 s
+    rate, seconds = 50.0, 130.0
+    t = np.arange(int(rate * seconds)) / rate
+    speed = 8.0 + 0.05 * t + 3.0 * np.sin(0.7 * t) ** 8
+    direction = 0.3 + 0.002 * t
+    last = None
+    for k in range(t.size):
+        m = {"wind_speed": speed[k], "wind_direction": direction[k], "payload_mass": 0.0}
+        last = advisor.update(1, m, t[k]) or last
+    now = last.time
+    inside = (t >= now - crane.advisory.window) & (t <= now)
+    v, d = speed[inside], direction[inside]
+    assert last.wind_mean == pytest.approx(v.mean(), rel=1e-12)
+    assert last.gust_intensity == pytest.approx(v.std() / v.mean(), rel=1e-9)
+    ti = t[inside]
+    trailing = [v[(ti >= x - 3.0) & (ti <= x)].mean() for x in ti]  # 3-s means
+    assert last.wind_gust == pytest.approx(max(trailing), rel=1e-9)
+    assert last.wind_direction == pytest.approx(
+        math.atan2(np.sin(d).mean(), np.cos(d).mean()), abs=1e-12
+    )
+
+
 def test_calm_allows_the_envelope(advisor, crane):
     a = run(advisor, crane, lambda t: 5.0, 5.0)[-1]
     assert not a.stop_recommended and a.reasons == ()

@@ -51,7 +51,7 @@ class Collector(asyncio.DatagramProtocol):
             self.messages.append(msg)
 
 
-async def start(tmp_path, crane, estimator=None, key=None, stale_periods=30.0):
+async def start(tmp_path, crane, estimator=None, key=None, stale_periods=30.0, **config):
     # 0.3 s: a loaded test machine must not make a live stream look stale
     loop = asyncio.get_running_loop()
     transport, collector = await loop.create_datagram_endpoint(Collector, local_addr=(LOOPBACK, 0))
@@ -68,6 +68,7 @@ async def start(tmp_path, crane, estimator=None, key=None, stale_periods=30.0):
             key=key,
             verdict_to=transport.get_extra_info("sockname")[:2],
             stale_periods=stale_periods,
+            **config,
         ),
     )
     await service.start()
@@ -276,3 +277,45 @@ def test_a_backlog_is_judged_step_by_step_on_the_model_clock(
     assert all(v["verdict"] == "SAFE" for v in verdicts)
     rl = [v["wheel_load_RL"] for v in verdicts]
     assert len(set(rl)) > judged // 2  # each from its own step's values, not the newest
+
+
+class CountingEstimator(RailGapEstimator):
+    """Records the cranes of each model call and when it came."""
+
+    def __init__(self, crane) -> None:
+        super().__init__(crane)
+        self.calls: list[tuple[float, tuple[int, ...]]] = []
+
+    def step(self, keys, x):
+        self.calls.append((asyncio.get_running_loop().time(), tuple(keys)))
+        return super().step(keys, x)
+
+
+def test_cranes_due_within_the_batch_interval_share_one_model_call(tmp_path, crane, runs):
+    # the first crane is judged at once; two more that come due inside the interval wait for
+    # its end and share one call
+    interval = 0.2
+
+    async def main():
+        estimator = CountingEstimator(crane)
+        service, store, _, transport = await start(
+            tmp_path, crane, estimator, batch_interval=interval
+        )
+        loop = asyncio.get_running_loop()
+        try:
+            first = {cid: next(iter(Emulator(runs["calm"], crane_ids=[cid]).datagrams(1.8e9)))
+                     for cid in (1, 2, 3)}  # fmt: skip
+            t0 = loop.time()
+            service.datagram_received(first[1][2], (LOOPBACK, 1))
+            await asyncio.sleep(0.01)
+            service.datagram_received(first[2][2], (LOOPBACK, 1))
+            service.datagram_received(first[3][2], (LOOPBACK, 1))
+            await asyncio.sleep(2 * interval)
+        finally:
+            await stop(service, store, transport)
+        return t0, estimator.calls
+
+    t0, calls = asyncio.run(main())
+    assert [keys for _, keys in calls] == [(1,), (2, 3)]
+    assert calls[0][0] - t0 < interval / 2  # alone: no wait
+    assert calls[1][0] - calls[0][0] >= interval * 0.95  # together, after the interval

@@ -2,7 +2,8 @@
 
 ``Advisor.update(crane_id, measured, now)`` takes every sample: the wind alarm sees each one,
 the crane's last minute of wind is kept, and at most once per ``refresh`` seconds a new
-:class:`Advice` comes back (else None). The torque and speed limits come from the precomputed
+:class:`Advice` comes back (else None); the first at once, the second up to one period later
+on a phase of its own. The torque and speed limits come from the precomputed
 :class:`~cranesense.advisory.table.AdviceTable` (the look-ahead on a grid; a look-ahead per crane
 and second would cost about a core per crane). Speeds m/s, torques N*m, masses kg, times s,
 angles rad.
@@ -11,7 +12,6 @@ angles rad.
 from __future__ import annotations
 
 import math
-from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
@@ -79,13 +79,52 @@ class Advice:
         }
 
 
+class _Wind:
+    """A crane's wind history: time, speed and the direction's cosine and sine per sample.
+
+    Rows are appended at the end and dropped from the start of one array, which is compacted
+    when full, so the statistics read contiguous views instead of copying a minute of
+    samples at every refresh.
+    """
+
+    def __init__(self, capacity: int = 1024) -> None:
+        self._rows = np.empty((capacity, 4))
+        self._start = 0
+        self._end = 0
+
+    def __len__(self) -> int:
+        return self._end - self._start
+
+    @property
+    def newest_time(self) -> float:
+        return float(self._rows[self._end - 1, 0])
+
+    def append(self, t: float, speed: float, direction: float) -> None:
+        if self._end == self._rows.shape[0]:
+            live = self._rows[self._start : self._end]
+            if len(live) > self._rows.shape[0] // 2:
+                grown = np.empty((2 * self._rows.shape[0], 4))
+                grown[: len(live)] = live
+                self._rows = grown
+            else:
+                self._rows[: len(live)] = live.copy()
+            self._start, self._end = 0, len(live)
+        self._rows[self._end] = (t, speed, math.cos(direction), math.sin(direction))
+        self._end += 1
+
+    def drop_before(self, t: float) -> None:
+        live = self._rows[self._start : self._end, 0]
+        self._start += int(np.searchsorted(live, t, side="left"))
+
+    def view(self) -> np.ndarray:
+        """``(n, 4)`` rows of time, speed, cos and sin of the direction, oldest first."""
+        return self._rows[self._start : self._end]
+
+
 @dataclass
 class _Crane:
     alarm: WindAlarm
-    times: deque[float] = field(default_factory=deque)
-    speeds: deque[float] = field(default_factory=deque)
-    cos: deque[float] = field(default_factory=deque)
-    sin: deque[float] = field(default_factory=deque)
+    wind: _Wind = field(default_factory=_Wind)
     last: float = -math.inf
     advice: Advice | None = None
 
@@ -129,19 +168,14 @@ class Advisor:
         wind = float(measured.get("wind_speed", math.nan))
         direction = float(measured.get("wind_direction", 0.0))
         st.alarm.update(now, wind, factor)
-        if math.isfinite(wind) and math.isfinite(now) and (not st.times or now >= st.times[-1]):
-            st.times.append(now)
-            st.speeds.append(abs(wind))
-            st.cos.append(math.cos(direction))
-            st.sin.append(math.sin(direction))
-        while st.times and st.times[0] < now - self.settings.window:
-            st.times.popleft()
-            st.speeds.popleft()
-            st.cos.popleft()
-            st.sin.popleft()
+        w = st.wind
+        if math.isfinite(wind) and math.isfinite(now) and (not len(w) or now >= w.newest_time):
+            w.append(now, abs(wind), direction)
         if now - st.last < self.settings.refresh:
             return None
-        st.last = now
+        # after a crane's first advice its refreshes take their own phase of the period, so
+        # cranes that start together (a control room coming up) do not all refresh in one step
+        st.last = now + (_phase(crane_id) * self.settings.refresh if st.advice is None else 0.0)
         st.advice = self._advise(crane_id, st, hoisted, factor, now)
         return st.advice
 
@@ -177,21 +211,20 @@ class Advisor:
     def _advise(
         self, crane_id: int, st: _Crane, hoisted: float, factor: float, now: float
     ) -> Advice:
-        if not st.times:
+        st.wind.drop_before(now - self.settings.window)
+        if not len(st.wind):
             limits = (self.settings.pre_alarm_wind * factor, self.settings.alarm_wind * factor)
             return Advice(
                 crane_id, now, 0.0, 0.0, 0.0, True, ("no wind measurement",), st.alarm.state,
                 math.nan, math.nan, math.nan, math.nan, hoisted, limits, 0.0, 0.0, 0.0,
             )  # fmt: skip
-        t = np.fromiter(st.times, float)
-        v = np.fromiter(st.speeds, float)
+        rows = st.wind.view()
+        t, v = rows[:, 0], rows[:, 1]
         mean = float(v.mean())
         # the horizon's recent mean too, so that a rising storm is not averaged away
-        recent = float(v[t >= now - self.settings.horizon].mean())
+        recent = float(v[int(np.searchsorted(t, now - self.settings.horizon)) :].mean())
         intensity = float(v.std() / mean) if mean > 1.0 else 0.0
-        direction = math.atan2(
-            float(np.fromiter(st.sin, float).mean()), float(np.fromiter(st.cos, float).mean())
-        )
+        direction = math.atan2(float(rows[:, 3].mean()), float(rows[:, 2].mean()))
         return self.decide(
             crane_id, now, st.alarm.state, mean, max(mean, recent), intensity, _gust(t, v),
             direction, hoisted,
@@ -299,6 +332,11 @@ def _gust(t: np.ndarray, v: np.ndarray) -> float:
     start = np.searchsorted(t, t - GUST_SECONDS, side="left")
     idx = np.arange(v.size)
     return float(np.max((csum[idx + 1] - csum[start]) / (idx + 1 - start)))
+
+
+def _phase(crane_id: int) -> float:
+    """A crane's refresh phase in [0, 1): golden-ratio steps, 0 for crane 1."""
+    return ((crane_id - 1) * 0.6180339887498949) % 1.0
 
 
 def _num(x: float) -> float | None:

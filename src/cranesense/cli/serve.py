@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import gc
 import signal
 from pathlib import Path
 from typing import Annotated
@@ -155,6 +156,10 @@ async def _run(
         else ""
     )
     fused = ", data-model fusion" if service.fusing else ""
+    # the libraries and the model are loaded for good: out of the collector's sight, a full
+    # collection no longer walks torch's heap (a pause of 0.2 s, every few seconds at load)
+    gc.collect()
+    gc.freeze()
     out.print(
         f"cranesense serve: UDP on {host}:{port}{web}, model version "
         f"{estimator.version}{fused}; Ctrl-C stops",

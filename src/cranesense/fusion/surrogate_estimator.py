@@ -19,6 +19,8 @@ from cranesense.surrogate.export import INPUT_NAMES, OUTPUT_NAMES, export_onnx
 from cranesense.surrogate.features import encode
 from cranesense.surrogate.stepper import onnx_session
 
+_OUTPUTS = list(OUTPUT_NAMES)
+
 
 class SurrogateEstimator:
     """Streaming surrogate for many cranes (the :class:`~cranesense.fusion.Estimator` shape).
@@ -44,6 +46,7 @@ class SurrogateEstimator:
         self._y_min = model.output_scaler_.offset_
         self._y_scale = model.output_scaler_.scale_
         self._warmup = int(getattr(model, "warmup", 0))
+        self._features = tuple(model.features_)
         self._slot: dict[int, int] = {}
         self._fresh: set[int] = set()
         self._state = [np.zeros((0, k), dtype=np.float32) for k in self._sizes]
@@ -88,24 +91,31 @@ class SurrogateEstimator:
         """One step for the cranes ``keys``; ``x`` holds their raw channels (SI units)."""
         rows = self._rows(keys)
         arr = np.asarray(x, dtype=np.float64)
-        if not np.all(np.isfinite(arr)):
+        if not np.isfinite(arr).all():
             raise ValueError("non-finite input; the cranes' states are left unchanged")
-        xs = ((encode(arr, self.features) - self._x_min) * self._x_scale).astype(np.float32)
-        fresh = [i for i, k in enumerate(keys) if k in self._fresh]
+        xs = encode(arr, self._features)
+        xs -= self._x_min
+        xs *= self._x_scale
+        xs = xs.astype(np.float32)
+        fresh = [i for i, k in enumerate(keys) if k in self._fresh] if self._fresh else []
         if self._warmup and fresh:
             # primed as in training (and as Stepper does): the first sample, the crane at rest
             sub = [s[rows[fresh]] for s in self._state]
             for _ in range(self._warmup):
                 feeds = dict(zip(INPUT_NAMES, (xs[fresh], *sub), strict=True))
-                _, *sub = self._session.run(list(OUTPUT_NAMES), feeds)
+                _, *sub = self._session.run(_OUTPUTS, feeds)
             for s, v in zip(self._state, sub, strict=True):
                 s[rows[fresh]] = v
-        self._fresh.difference_update(keys)
+        if fresh:
+            self._fresh.difference_update(keys)
         feeds = dict(zip(INPUT_NAMES, (xs, *(s[rows] for s in self._state)), strict=True))
-        y, *new = self._session.run(list(OUTPUT_NAMES), feeds)
+        y, *new = self._session.run(_OUTPUTS, feeds)
         for s, n in zip(self._state, new, strict=True):
             s[rows] = n
-        return y.astype(np.float64) / self._y_scale + self._y_min
+        out = y.astype(np.float64)
+        out /= self._y_scale
+        out += self._y_min
+        return out
 
     def forget(self, key: int) -> None:
         """Zero one crane's state: its next sample starts it from rest."""

@@ -50,8 +50,14 @@ def assess_batch(
     lift_fired = np.isfinite(lift) & (lift > limits.vertical_lift_tolerance)
     invalid = (~finite | ~nominal_ok).any(axis=1) | ~np.isfinite(lat) | ~np.isfinite(lift)
 
-    out = []
-    for i in range(loads.shape[0]):
+    danger = lifted.any(axis=1) | alarm.any(axis=1) | lat_fired | lift_fired
+    warning = warn.any(axis=1)
+    quiet = ~(invalid | danger | warning)
+    out: list[tuple[Verdict, tuple[str, ...], list[str]]] = []
+    for i, ok in enumerate(quiet.tolist()):
+        if ok:  # most rows of a batch fire nothing: no messages to write
+            out.append((Verdict.SAFE, (), []))
+            continue
         criteria: list[str] = []
         messages: list[str] = []
         severity = 0
@@ -78,9 +84,9 @@ def assess_batch(
         if lift_fired[i]:
             criteria.append("vertical_lift")
             messages.append(f"vertical lift {lift[i] * 1e3:.2f} mm beyond the tolerance")
-        if lifted[i].any() or alarm[i].any() or lat_fired[i] or lift_fired[i]:
+        if danger[i]:
             severity = max(severity, Verdict.DANGER.severity)
-        elif warn[i].any():
+        elif warning[i]:
             severity = max(severity, Verdict.WARNING.severity)
         out.append((_BY_SEVERITY[severity], tuple(dict.fromkeys(criteria)), messages))
     return out

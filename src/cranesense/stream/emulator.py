@@ -157,12 +157,15 @@ class Emulator:
         for k, t in enumerate(self.times):
             if f.stop_after is not None and t > f.stop_after:
                 break
+            payload = proto.sample_payload(self._frames[k])  # the same for every crane
             for cid in self.crane_ids:
-                values = dict(self._frames[k])
+                body = payload
                 if f.nan and rng.random() < f.nan:
+                    values = dict(self._frames[k])
                     names = list(values)
                     values[names[int(rng.integers(len(names)))]] = float("nan")
-                data = proto.encode_sample(proto.Sample(cid, k, start + t, values), self.key)
+                    body = proto.sample_payload(values)
+                data = proto.frame_sample(cid, k, start + float(t), body, self.key)
                 if f.corrupt and rng.random() < f.corrupt:
                     i = int(rng.integers(len(data)))
                     data = data[:i] + bytes([data[i] ^ 0xFF]) + data[i + 1 :]
@@ -197,11 +200,15 @@ class Emulator:
         start_wall = time.time()
         start = time.monotonic()
         try:
+            last = None
             for offset, _, data in self.datagrams(start_wall):
-                delay = 0.0 if speed is None else start + offset / speed - time.monotonic()
-                # even behind schedule (or unpaced) a receiver on this loop gets its turn
-                # between datagrams: a catch-up burst would overflow its socket buffer
-                await asyncio.sleep(max(delay, 0.0))
+                if offset != last:
+                    # one wait per sample instant, all cranes' datagrams then; even behind
+                    # schedule (or unpaced) a receiver on this loop gets its turn between
+                    # instants: a catch-up burst would overflow its socket buffer
+                    last = offset
+                    delay = 0.0 if speed is None else start + offset / speed - time.monotonic()
+                    await asyncio.sleep(max(delay, 0.0))
                 transport.sendto(data)
                 sent += 1
         finally:

@@ -9,6 +9,7 @@ m/s, kg).
 from __future__ import annotations
 
 import enum
+import functools
 import hashlib
 import hmac
 import math
@@ -26,6 +27,7 @@ _HEADER = struct.Struct("<4sBBHIIqH")
 """magic, version, message type, flags, crane id, sequence, timestamp [us], payload length."""
 HEADER_SIZE = _HEADER.size
 _CRC = struct.Struct("<I")
+_MASK = struct.Struct("<I")
 FLAG_HMAC = 0x0001
 
 
@@ -185,14 +187,26 @@ def _frame(
 
 def encode_sample(sample: Sample, key: bytes | None = None) -> bytes:
     """Frame a sensor sample; channels not in :data:`CHANNELS` raise ``KeyError``."""
+    return frame_sample(
+        sample.crane_id, sample.sequence, sample.timestamp, sample_payload(sample.values), key
+    )
+
+
+def sample_payload(values: dict[str, float]) -> bytes:
+    """The payload of a sample with these channel values (mask, then the values by id)."""
     mask = 0
-    ordered = sorted((CHANNEL_BY_NAME[name].id, value) for name, value in sample.values.items())
+    ordered = sorted((CHANNEL_BY_NAME[name].id, value) for name, value in values.items())
     for cid, _ in ordered:
         mask |= 1 << cid
-    payload = struct.pack(f"<I{len(ordered)}f", mask, *(v for _, v in ordered))
-    return _frame(
-        MessageType.SAMPLE, sample.crane_id, sample.sequence, sample.timestamp, payload, key
-    )
+    return struct.pack(f"<I{len(ordered)}f", mask, *(v for _, v in ordered))
+
+
+def frame_sample(
+    crane_id: int, sequence: int, timestamp: float, payload: bytes, key: bytes | None = None
+) -> bytes:
+    """Frame a payload from :func:`sample_payload`: many cranes sending the same values
+    share one payload."""
+    return _frame(MessageType.SAMPLE, crane_id, sequence, timestamp, payload, key)
 
 
 def encode_verdict(msg: VerdictMessage, key: bytes | None = None) -> bytes:
@@ -241,25 +255,57 @@ def decode(data: bytes, key: bytes | None = None) -> Message | Rejected:
     return Rejected(Reason.BAD_TYPE, f"type {msg_type}")
 
 
+@dataclass(frozen=True)
+class _Layout:
+    """How a payload with one channel mask unpacks: its struct, names and ranges."""
+
+    values: struct.Struct
+    channels: tuple[Channel, ...]
+    names: tuple[str, ...]
+    bounds: tuple[tuple[float, float], ...]
+
+
+@functools.lru_cache(maxsize=1024)
+def _layout(mask: int) -> _Layout | None:
+    """The layout of a channel mask, or None if it names a channel outside the table."""
+    ids = [i for i in range(32) if mask >> i & 1]
+    if any(i >= len(CHANNELS) for i in ids):
+        return None
+    chans = tuple(CHANNELS[i] for i in ids)
+    return _Layout(
+        struct.Struct(f"<{len(ids)}f"),
+        chans,
+        tuple(c.name for c in chans),
+        tuple((c.low, c.high) for c in chans),
+    )
+
+
 def _decode_sample(payload: bytes, crane_id: int, seq: int, timestamp: float) -> Sample | Rejected:
     if len(payload) < 4:
         return Rejected(Reason.BAD_LENGTH, "no channel mask")
-    (mask,) = struct.unpack_from("<I", payload)
-    ids = [i for i in range(32) if mask >> i & 1]
-    if any(i >= len(CHANNELS) for i in ids):
+    (mask,) = _MASK.unpack_from(payload)
+    layout = _layout(mask)
+    if layout is None:
         return Rejected(Reason.UNKNOWN_CHANNEL, f"mask {mask:#x}")
-    if len(payload) != 4 + 4 * len(ids):
-        return Rejected(Reason.BAD_LENGTH, f"{len(ids)} channels in {len(payload)} bytes")
-    raw = struct.unpack_from(f"<{len(ids)}f", payload, 4)
-    values: dict[str, float] = {}
-    for cid, value in zip(ids, raw, strict=True):
-        ch = CHANNELS[cid]
+    if len(payload) != 4 + layout.values.size:
+        n = len(layout.names)
+        return Rejected(Reason.BAD_LENGTH, f"{n} channels in {len(payload)} bytes")
+    raw = layout.values.unpack_from(payload, 4)
+    # the ranges are finite, so one comparison also refuses NaN and Inf
+    for value, (low, high) in zip(raw, layout.bounds, strict=True):
+        if not low <= value <= high:
+            return _refuse_value(layout, raw)
+    return Sample(crane_id, seq, timestamp, dict(zip(layout.names, raw, strict=True)))
+
+
+def _refuse_value(layout: _Layout, raw: tuple[float, ...]) -> Rejected:
+    """Why the first bad value of a sample is bad."""
+    for ch, value in zip(layout.channels, raw, strict=True):
         if not math.isfinite(value):
             return Rejected(Reason.NON_FINITE, ch.name)
         if not ch.low <= value <= ch.high:
             return Rejected(Reason.OUT_OF_RANGE, f"{ch.name} = {value:g} {ch.unit}")
-        values[ch.name] = value
-    return Sample(crane_id, seq, timestamp, values)
+    return Rejected(Reason.OUT_OF_RANGE)  # pragma: no cover (a value failed above)
 
 
 def _decode_verdict(

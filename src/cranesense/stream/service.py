@@ -82,6 +82,10 @@ class ServiceConfig:
         Reorder window in sequence numbers.
     receive_buffer
         Socket receive buffer [bytes]: absorbs bursts while a batch is judged.
+    batch_interval
+        Shortest time between two model batches [s]. A model call costs about as much for
+        one crane as for twenty, so under load the cranes that come due gather for up to
+        this long and share one call; a crane alone is judged at once.
     """
 
     listen: Address = ("127.0.0.1", 47800)
@@ -92,6 +96,7 @@ class ServiceConfig:
     stale_periods: float = 3.0
     window: int = 64
     receive_buffer: int = 8 << 20
+    batch_interval: float = 0.004
 
     @property
     def stale_after(self) -> float:
@@ -120,6 +125,8 @@ class _Metrics:
         self.committed = Gauge(
             "cranesense_samples_committed", "Samples committed to the store", registry=r
         )
+        # one child per verdict, looked up once: labels() costs more than the increment
+        self.verdict_count = {v: self.verdicts.labels(v.value) for v in Verdict}
 
 
 class CraneService:
@@ -153,6 +160,10 @@ class CraneService:
         self._nominal = NominalLoads(crane)
         self._due: dict[int, float] = {}
         self._scheduled = False
+        self._last_batch = -math.inf
+        self._batch: asyncio.TimerHandle | asyncio.Handle | None = None
+        self._verdict_rows: list[VerdictRow] = []
+        self._advice: dict[int, tuple[object, dict, dict[str, float], tuple[str, ...]]] = {}
         self._sock: socket.socket | None = None
         self._out: asyncio.DatagramTransport | None = None
         self._http: web.AppRunner | None = None
@@ -206,6 +217,8 @@ class CraneService:
             self._sock = None
         if self._watch is not None:
             self._watch.cancel()
+        if self._batch is not None:
+            self._batch.cancel()
         if self._due:
             self._process()
         if self._http is not None:
@@ -238,24 +251,36 @@ class CraneService:
         # read everything waiting (up to a bound) before judging: the due cranes of one
         # wake-up then share one model step, where asyncio's transport reads one datagram
         # per turn of the loop
+        rows: list[SampleRow] = []
         for _ in range(DRAIN):
             try:
-                data, addr = self._sock.recvfrom(proto.MAX_DATAGRAM + 1)  # type: ignore[union-attr]
+                data, _ = self._sock.recvfrom(proto.MAX_DATAGRAM + 1)  # type: ignore[union-attr]
             except (BlockingIOError, InterruptedError):
-                return
+                break
             except OSError:
-                return
-            self.datagram_received(data, addr)
+                break
+            row = self._receive(data)
+            if row is not None:
+                rows.append(row)
+        if rows:
+            self.store.add_samples(rows)
 
     def datagram_received(self, data: bytes, addr: Address) -> None:
+        """Take one datagram (the socket reader takes them in batches)."""
+        row = self._receive(data)
+        if row is not None:
+            self.store.add_samples([row])
+
+    def _receive(self, data: bytes) -> SampleRow | None:
+        """Check and hold one datagram; its store row if it was accepted."""
         received = self.clock()
         msg = proto.decode(data, self.config.key)
         if isinstance(msg, proto.Rejected):
             self._reject(msg.reason.value)
-            return
+            return None
         if not isinstance(msg, proto.Sample):
             self._reject("unexpected_type")
-            return
+            return None
         session = self.sessions.get(msg.crane_id)
         if session is None:
             session = self.sessions[msg.crane_id] = Session(
@@ -265,22 +290,26 @@ class CraneService:
         why = session.admit(msg.sequence)
         if why is not None:
             self._reject(why)
-            return
+            return None
         self.metrics.accepted.inc()
         self.accepted += 1
-        self.store.add_samples(
-            [SampleRow(msg.crane_id, msg.sequence, msg.timestamp, time.time(), msg.values)]
-        )
+        row = SampleRow(msg.crane_id, msg.sequence, msg.timestamp, time.time(), msg.values)
         was_stale = session.stale
         if not session.apply(msg.sequence, msg.timestamp, msg.values, received):
-            return
+            return row
         if was_stale:
             self.store.add_event(EventRow(time.time(), msg.crane_id, "fresh", {}))
         if session.step_due(msg.timestamp, 1.0 / self.estimator.sample_rate):
             self._due.setdefault(msg.crane_id, received)
             if not self._scheduled:
                 self._scheduled = True
-                asyncio.get_running_loop().call_soon(self._process)
+                loop = asyncio.get_running_loop()
+                wait = self._last_batch + self.config.batch_interval - received
+                if wait > 0:
+                    self._batch = loop.call_later(wait, self._process)
+                else:
+                    self._batch = loop.call_soon(self._process)
+        return row
 
     def _reject(self, reason: str) -> None:
         self.rejections[reason] += 1
@@ -290,6 +319,7 @@ class CraneService:
 
     def _process(self) -> None:
         self._scheduled = False
+        self._last_batch = self.clock()
         due, self._due = self._due, {}
         # a late batch (the loop was held up) finds several steps due for a crane: each is
         # judged, in order, so the model keeps to its own clock and no step's verdict is lost
@@ -300,6 +330,7 @@ class CraneService:
                 queued.append((s.sensor_time, dict(s.values)))
         for r in range(max((len(v) for v in steps.values()), default=0)):
             self._judge({cid: v[r] for cid, v in steps.items() if len(v) > r}, due)
+        self._store_verdicts()
 
     def _judge(self, steps: dict[int, tuple[float, dict[str, float]]], due: dict[int, float]):
         """One model step for each crane of ``steps`` (sensor time, values then), and verdicts."""
@@ -358,12 +389,14 @@ class CraneService:
         judged = assess_batch(
             loads, y[:, col["lateral_offset"]], y[:, col["vertical_lift"]], n0, self.crane.safety
         )
-        for i, cid in enumerate(ready):
+        finite = np.isfinite(y).all(axis=1).tolist()
+        outputs = self.estimator.outputs
+        for i, (cid, row) in enumerate(zip(ready, y.tolist(), strict=True)):
             verdict, criteria, reasons = judged[i]
-            if not np.all(np.isfinite(y[i])):
+            if not finite[i]:
                 verdict, criteria = Verdict.UNKNOWN, ("model_failed",)
                 reasons = ["model failed (non-finite output)"]
-            out = dict(zip(self.estimator.outputs, map(float, y[i]), strict=True))
+            out = dict(zip(outputs, row, strict=True))
             if fused is not None:
                 verdict, criteria, reasons = self._fusion_verdict(
                     cid, fused[i], verdict, criteria, list(reasons)
@@ -400,8 +433,7 @@ class CraneService:
         }
         inputs = set(self.estimator.features)
         broken = [
-            fl for fl in est.flags
-            if fl.split(":")[0] in inputs and fl.endswith(("dead", "stuck"))
+            fl for fl in est.flags if fl.split(":")[0] in inputs and fl.endswith(("dead", "stuck"))
         ]
         if broken:
             return (
@@ -426,15 +458,11 @@ class CraneService:
         nominal: dict[str, float] | None = None,
     ) -> None:
         now = self.clock()
+        wall = time.time()
         session = self.sessions[cid]
         age = max(0.0, now - session.received) if math.isfinite(session.received) else math.inf
-        advice = self._advise(cid, session)
-        advised = (
-            {k: math.nan if advice[k] is None else float(advice[k]) for k in ADVICE_VALUES}
-            if advice
-            else {}
-        )
-        flags = _advice_flags(advice)
+        version = self._model_version(session)
+        advice, advised, flags = self._advise(cid, session)
         session.verdict = {
             "crane_id": cid,
             "verdict": verdict.value,
@@ -442,59 +470,57 @@ class CraneService:
             "reasons": reasons,
             "indicators": indicators,
             "nominal_wheel_load": nominal or {},
-            "model_version": self._model_version(session),
+            "model_version": version,
             "data_age": age,
             "sensor_time": session.sensor_time,
-            "issued": time.time(),
+            "issued": wall,
             "advice": advice,
         }
         if session.fusion is not None:
             session.verdict["fusion"] = session.fusion
-        self.metrics.verdicts.labels(verdict.value).inc()
+        self.metrics.verdict_count[verdict].inc()
         if math.isfinite(received):
             self.metrics.latency.observe(now - received)
             self._latencies.append(now - received)
-        self.store.add_verdicts(
-            [
-                VerdictRow(
-                    cid,
-                    time.time(),
-                    verdict.value,
-                    criteria,
-                    self._model_version(session),
-                    {
-                        **indicators,
-                        **advised,
-                        "data_age": age,
-                        **{f"nominal_wheel_load_{w}": v for w, v in (nominal or {}).items()},
-                    },
-                    reasons,
-                )
-            ]
+        values = {**indicators, **advised, "data_age": age}
+        if nominal:
+            values.update({f"nominal_wheel_load_{w}": v for w, v in nominal.items()})
+        # stored with the batch (one queue hand-over for all its cranes)
+        self._verdict_rows.append(
+            VerdictRow(cid, wall, verdict.value, criteria, version, values, reasons)
         )
         if self._out is not None:
             self._verdict_seq += 1
             msg = proto.VerdictMessage(
                 cid,
                 self._verdict_seq,
-                time.time(),
+                wall,
                 proto.Verdict[verdict.value],
                 tuple(c for c in criteria if c in proto.CRITERIA),
-                self._model_version(session),
+                version,
                 {**indicators, **advised, "data_age": age},
                 flags,
             )
             self._out.sendto(proto.encode_verdict(msg, self.config.key))
+
+    def _store_verdicts(self) -> None:
+        """Queue the verdicts issued since the last call for the store."""
+        if self._verdict_rows:
+            rows, self._verdict_rows = self._verdict_rows, []
+            self.store.add_verdicts(rows)
 
     def _model_version(self, session: Session) -> int:
         """The number of the model judging a crane (a fused crane's changes on each swap)."""
         v = session.model_version
         return self.estimator.version if v is None else v
 
-    def _advise(self, cid: int, session: Session) -> dict | None:
-        """The advisor's latest advice for a crane, refreshed from its held values."""
+    def _advise(
+        self, cid: int, session: Session
+    ) -> tuple[dict | None, dict[str, float], tuple[str, ...]]:
+        """A crane's latest advice, refreshed from its held values: its JSON, its values for
+        the verdict and its flags (worked out once per new advice, not per verdict)."""
         if self.advisor is None:
-            return None
+            return None, {}, ()
         try:
             if not session.stale and session.values:
                 # sensor time, so the wind alarm's delays replay the same way
@@ -502,10 +528,15 @@ class CraneService:
             advice = self.advisor.advice(cid)
         except Exception as exc:  # advice must never stop the verdicts
             self.store.add_event(EventRow(time.time(), cid, "advice_failed", {"error": str(exc)}))
-            return None
+            return None, {}, ()
         if advice is None:
-            return None
-        return advice.to_json()
+            return None, {}, ()
+        held = self._advice.get(cid)
+        if held is None or held[0] is not advice:
+            js = advice.to_json()
+            values = {k: math.nan if js[k] is None else float(js[k]) for k in ADVICE_VALUES}
+            held = self._advice[cid] = (advice, js, values, _advice_flags(js))
+        return held[1], held[2], held[3]
 
     async def _watch_stale(self) -> None:
         limit = self.config.stale_after
@@ -520,6 +551,7 @@ class CraneService:
                     self.estimator.forget(cid)
                     if self.advisor is not None:
                         self.advisor.forget(cid)
+                        self._advice.pop(cid, None)
                     age = session.age(now)
                     self._emit(
                         cid,
@@ -530,6 +562,7 @@ class CraneService:
                         math.nan,
                     )
                     self.store.add_event(EventRow(time.time(), cid, "stale", {"age": age}))
+            self._store_verdicts()
 
     # -- HTTP -----------------------------------------------------------------------------
 

@@ -6,6 +6,8 @@ A feature set names dataset channels (docs/dataset.md). The network does not see
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 OUTPUTS: tuple[str, ...] = (
@@ -83,10 +85,24 @@ def encode(x: np.ndarray, features: tuple[str, ...]) -> np.ndarray:
         raise ValueError(f"expected {len(features)} input channels, got {x.shape[-1]}")
     if not ANGLES.intersection(features):
         return x
-    cols: list[np.ndarray] = []
+    src, cos, sin = _encoding(tuple(features))
+    out = x[..., src]
+    out[..., cos] = np.cos(out[..., cos])
+    out[..., sin] = np.sin(out[..., sin])
+    return out
+
+
+@functools.lru_cache(maxsize=64)
+def _encoding(features: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Source channel of each encoded column, and the columns that take a cosine, a sine."""
+    src: list[int] = []
+    cos: list[int] = []
+    sin: list[int] = []
     for k, name in enumerate(features):
         if name in ANGLES:
-            cols += [np.cos(x[..., k]), np.sin(x[..., k])]
+            cos.append(len(src))
+            sin.append(len(src) + 1)
+            src += [k, k]
         else:
-            cols.append(x[..., k])
-    return np.stack(cols, axis=-1)
+            src.append(k)
+    return np.array(src), np.array(cos), np.array(sin)
