@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import sqlite3
@@ -13,6 +14,7 @@ import time
 import pytest
 
 from cranesense.store.database import (
+    MAX_PARAMETERS,
     SCHEMA_VERSION,
     EventRow,
     SampleRow,
@@ -58,6 +60,33 @@ def test_round_trip_and_wal(tmp_path):
     db = sqlite3.connect(path)
     assert db.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
     assert db.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION
+
+
+@pytest.mark.parametrize("extra", [-1, 0, 1, 57])
+def test_batches_of_any_size_round_trip_through_the_multi_row_inserts(tmp_path, extra):
+    # rows go many to a statement: a batch just under, at and over a statement's worth,
+    # and several statements plus a remainder, all land once, in order, value for value
+    cols = tuple(f"c{k}" for k in range(21))
+    per = MAX_PARAMETERS // (4 + len(cols))
+    n = 3 * per + extra if extra == 57 else per + extra
+    with SQLiteStore(tmp_path / "m.db", cols, cols[:3], batch_size=10 * n) as store:
+        store.add_samples(
+            SampleRow(2, i, 10.0 + i, 11.0 + i, {c: i + k / 8 for k, c in enumerate(cols)})
+            for i in range(n)
+        )
+        store.add_verdicts(
+            VerdictRow(2, 10.0 + i, "SAFE", (), 1, {"c1": -i}, ("r",) if i % 2 else ())
+            for i in range(n)
+        )
+        store.flush()
+        assert store.committed["samples"] == n and store.committed["verdicts"] == n
+        rows = store.samples(2)
+        verdicts = store.verdicts(2)
+    assert [r["sequence"] for r in rows] == list(range(n))
+    assert all(r[c] == r["sequence"] + k / 8 for r in rows for k, c in enumerate(cols))
+    assert [v["c1"] for v in verdicts] == [-i for i in range(n)]
+    assert [v["c0"] for v in verdicts] == [None] * n
+    assert json.loads(verdicts[1]["reasons"]) == ["r"] and json.loads(verdicts[0]["reasons"]) == []
 
 
 def test_migrates_a_version_1_file_and_adds_columns(tmp_path):

@@ -319,3 +319,38 @@ def test_cranes_due_within_the_batch_interval_share_one_model_call(tmp_path, cra
     assert [keys for _, keys in calls] == [(1,), (2, 3)]
     assert calls[0][0] - t0 < interval / 2  # alone: no wait
     assert calls[1][0] - calls[0][0] >= interval * 0.95  # together, after the interval
+
+
+def test_metrics_expose_the_counts_in_prometheus_text():
+    from prometheus_client import generate_latest
+    from prometheus_client.parser import text_string_to_metric_families
+
+    from cranesense.stream.service import LATENCY_BUCKETS, _Metrics
+
+    m = _Metrics()
+    m.counts.accepted += 7
+    m.counts.rejected["bad_crc"] += 2
+    m.counts.rejected["duplicate"] += 1
+    m.counts.verdicts["DANGER"] += 3
+    latencies = [0.0001, 0.003, 0.003, 0.015, 0.7]
+    for v in latencies:
+        m.counts.observe(v)
+    families = {
+        f.name: f for f in text_string_to_metric_families(generate_latest(m.registry).decode())
+    }
+    value = {
+        (s.name, tuple(sorted(s.labels.items()))): s.value
+        for f in families.values()
+        for s in f.samples
+    }
+    assert value[("cranesense_datagrams_accepted_total", ())] == 7
+    assert value[("cranesense_datagrams_rejected_total", (("reason", "bad_crc"),))] == 2
+    assert value[("cranesense_verdicts_total", (("verdict", "DANGER"),))] == 3
+    assert value[("cranesense_verdicts_total", (("verdict", "SAFE"),))] == 0
+    for bound in LATENCY_BUCKETS:  # cumulative, as Prometheus reads a histogram
+        le = (("le", repr(bound)),)
+        assert value[("cranesense_verdict_latency_seconds_bucket", le)] == sum(
+            v <= bound for v in latencies
+        )
+    assert value[("cranesense_verdict_latency_seconds_count", ())] == len(latencies)
+    assert value[("cranesense_verdict_latency_seconds_sum", ())] == pytest.approx(sum(latencies))

@@ -126,6 +126,8 @@ class _Crane:
     alarm: WindAlarm
     wind: _Wind = field(default_factory=_Wind)
     last: float = -math.inf
+    hoisted: float = math.nan
+    factor: float = 1.0
     advice: Advice | None = None
 
 
@@ -164,7 +166,9 @@ class Advisor:
         if st is None:
             st = self._cranes[crane_id] = _Crane(WindAlarm.from_spec(self.settings))
         hoisted = float(measured.get("payload_mass", self.crane.hoist.lifting_beam_mass))
-        factor = self.wind_factor(hoisted)
+        if hoisted != st.hoisted:  # the load pin's reading changes with the load only
+            st.hoisted, st.factor = hoisted, self.wind_factor(hoisted)
+        factor = st.factor
         wind = float(measured.get("wind_speed", math.nan))
         direction = float(measured.get("wind_direction", 0.0))
         st.alarm.update(now, wind, factor)

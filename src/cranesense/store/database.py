@@ -14,13 +14,14 @@ store has reported as committed.
 
 from __future__ import annotations
 
+import itertools
 import json
 import queue
 import re
 import sqlite3
 import threading
 import time
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -81,6 +82,46 @@ def _migrations(sample_columns: Sequence[str], verdict_columns: Sequence[str]) -
         # version 2: the verdict's reasons in words
         ["ALTER TABLE verdicts ADD COLUMN reasons TEXT NOT NULL DEFAULT '[]'"],
     ]
+
+
+MAX_PARAMETERS = 999
+"""Bound parameters per statement (SQLite's lowest compiled-in limit)."""
+
+
+def _insert(
+    db: sqlite3.Connection,
+    table: str,
+    names: Sequence[str],
+    rows: Sequence[Any],
+    values: Callable[[Any], tuple],
+) -> None:
+    """Insert ``rows`` (as ``values`` lays them out) many per statement.
+
+    Python's sqlite3 takes the interpreter lock back for every statement it steps; one
+    statement per row would make the writer thread contend for it thousands of times a
+    second with the service's event loop. Each statement's parameters are laid out just
+    before it runs, so the lock is never held for a whole batch.
+    """
+    width = len(names)
+    per = max(1, MAX_PARAMETERS // width)
+    one = "(" + ", ".join("?" * width) + ")"
+    quoted = ", ".join(f'"{n}"' for n in names)
+    head = f"INSERT INTO {table} ({quoted}) VALUES "
+    n_full = len(rows) // per
+    if n_full:
+        db.executemany(
+            head + ", ".join([one] * per),
+            (
+                tuple(itertools.chain.from_iterable(map(values, rows[i : i + per])))
+                for i in range(0, n_full * per, per)
+            ),
+        )
+    rest = rows[n_full * per :]
+    if rest:
+        db.execute(
+            head + ", ".join([one] * len(rest)),
+            tuple(itertools.chain.from_iterable(map(values, rest))),
+        )
 
 
 class SQLiteStore:
@@ -246,57 +287,35 @@ class SQLiteStore:
         try:
             if batch["samples"]:
                 cols = self.sample_columns
-                names = ", ".join(
-                    [
-                        "source",
-                        "sequence",
-                        "sensor_time",
-                        "received_time",
-                        *(f'"{c}"' for c in cols),
-                    ]
-                )
-                marks = ", ".join("?" * (4 + len(cols)))
-                db.executemany(
-                    f"INSERT INTO samples ({names}) VALUES ({marks})",
-                    [
-                        (
-                            r.source,
-                            r.sequence,
-                            r.sensor_time,
-                            r.received_time,
-                            *(r.values.get(c) for c in cols),
-                        )
-                        for r in batch["samples"]
-                    ],
+                _insert(
+                    db,
+                    "samples",
+                    ["source", "sequence", "sensor_time", "received_time", *cols],
+                    batch["samples"],
+                    lambda r: (
+                        r.source,
+                        r.sequence,
+                        r.sensor_time,
+                        r.received_time,
+                        *map(r.values.get, cols),
+                    ),
                 )
             if batch["verdicts"]:
                 cols = self.verdict_columns
-                names = ", ".join(
-                    [
-                        "source",
-                        "time",
-                        "verdict",
-                        "criteria",
-                        "model_version",
-                        "reasons",
-                        *(f'"{c}"' for c in cols),
-                    ]
-                )
-                marks = ", ".join("?" * (6 + len(cols)))
-                db.executemany(
-                    f"INSERT INTO verdicts ({names}) VALUES ({marks})",
-                    [
-                        (
-                            r.source,
-                            r.time,
-                            r.verdict,
-                            ",".join(r.criteria),
-                            r.model_version,
-                            json.dumps(list(r.reasons)),
-                            *(r.values.get(c) for c in cols),
-                        )
-                        for r in batch["verdicts"]
-                    ],
+                _insert(
+                    db,
+                    "verdicts",
+                    ["source", "time", "verdict", "criteria", "model_version", "reasons", *cols],
+                    batch["verdicts"],
+                    lambda r: (
+                        r.source,
+                        r.time,
+                        r.verdict,
+                        ",".join(r.criteria),
+                        r.model_version,
+                        json.dumps(list(r.reasons)) if r.reasons else "[]",
+                        *map(r.values.get, cols),
+                    ),
                 )
             if batch["events"]:
                 db.executemany(

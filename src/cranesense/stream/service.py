@@ -13,8 +13,11 @@ model failed. Times in s.
 from __future__ import annotations
 
 import asyncio
+import bisect
 import contextlib
+import itertools
 import math
+import operator
 import socket
 import time
 from collections import Counter, deque
@@ -24,8 +27,10 @@ from typing import Protocol
 
 import numpy as np
 from aiohttp import web
-from prometheus_client import CollectorRegistry, Gauge, Histogram, generate_latest
+from prometheus_client import CollectorRegistry, Gauge, generate_latest
 from prometheus_client import Counter as PromCounter
+from prometheus_client.core import CounterMetricFamily, HistogramMetricFamily
+from prometheus_client.registry import Collector
 
 from cranesense.fusion import Estimator, NominalLoads
 from cranesense.fusion.bank import Fused, FusionBank
@@ -103,30 +108,68 @@ class ServiceConfig:
         return self.stale_periods / self.sample_rate
 
 
+LATENCY_BUCKETS: tuple[float, ...] = (0.0005, 0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.5)
+"""Upper bounds of the latency histogram's buckets [s]."""
+
+
+class _Counts:
+    """What the hot path counts, in plain numbers; Prometheus reads them when scraped."""
+
+    def __init__(self) -> None:
+        self.accepted = 0
+        self.rejected: Counter[str] = Counter()
+        self.verdicts: Counter[str] = Counter()
+        self.latency = [0] * (len(LATENCY_BUCKETS) + 1)  # the last: beyond every bound
+        self.latency_sum = 0.0
+
+    def observe(self, latency: float) -> None:
+        self.latency[bisect.bisect_left(LATENCY_BUCKETS, latency)] += 1
+        self.latency_sum += latency
+
+
+class _CountsCollector(Collector):
+    def __init__(self, counts: _Counts) -> None:
+        self.counts = counts
+
+    def collect(self):
+        c = self.counts
+        yield CounterMetricFamily("cranesense_datagrams_accepted", "Valid samples", c.accepted)
+        rejected = CounterMetricFamily(
+            "cranesense_datagrams_rejected", "Rejected datagrams", labels=["reason"]
+        )
+        for reason, n in sorted(c.rejected.items()):
+            rejected.add_metric([reason], n)
+        yield rejected
+        verdicts = CounterMetricFamily("cranesense_verdicts", "Verdicts issued", labels=["verdict"])
+        for v in Verdict:
+            verdicts.add_metric([v.value], c.verdicts[v.value])
+        yield verdicts
+        cumulative = list(itertools.accumulate(c.latency))
+        latency = HistogramMetricFamily(
+            "cranesense_verdict_latency_seconds", "Receipt of a sample to its verdict"
+        )
+        latency.add_metric(
+            [],
+            [(repr(b), n) for b, n in zip(LATENCY_BUCKETS, cumulative, strict=False)]
+            + [("+Inf", cumulative[-1])],
+            c.latency_sum,
+        )
+        yield latency
+
+
 class _Metrics:
     def __init__(self) -> None:
         self.registry = CollectorRegistry()
         r = self.registry
-        self.accepted = PromCounter("cranesense_datagrams_accepted", "Valid samples", registry=r)
-        self.rejected = PromCounter(
-            "cranesense_datagrams_rejected", "Rejected datagrams", ["reason"], registry=r
-        )
-        self.latency = Histogram(
-            "cranesense_verdict_latency_seconds",
-            "Receipt of a sample to its verdict",
-            buckets=(0.0005, 0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.5),
-            registry=r,
-        )
+        # per-datagram and per-verdict counts cost a lock each in prometheus_client: the hot
+        # path adds to plain numbers instead, read at scrape time
+        self.counts = _Counts()
+        r.register(_CountsCollector(self.counts))
         self.sessions = Gauge("cranesense_sessions", "Cranes with a session", registry=r)
         self.swaps = PromCounter("cranesense_model_swaps", "Model replacements", registry=r)
-        self.verdicts = PromCounter(
-            "cranesense_verdicts", "Verdicts issued", ["verdict"], registry=r
-        )
         self.committed = Gauge(
             "cranesense_samples_committed", "Samples committed to the store", registry=r
         )
-        # one child per verdict, looked up once: labels() costs more than the increment
-        self.verdict_count = {v: self.verdicts.labels(v.value) for v in Verdict}
 
 
 class CraneService:
@@ -291,8 +334,8 @@ class CraneService:
         if why is not None:
             self._reject(why)
             return None
-        self.metrics.accepted.inc()
         self.accepted += 1
+        self.metrics.counts.accepted += 1
         row = SampleRow(msg.crane_id, msg.sequence, msg.timestamp, time.time(), msg.values)
         was_stale = session.stale
         if not session.apply(msg.sequence, msg.timestamp, msg.values, received):
@@ -313,7 +356,7 @@ class CraneService:
 
     def _reject(self, reason: str) -> None:
         self.rejections[reason] += 1
-        self.metrics.rejected.labels(reason).inc()
+        self.metrics.counts.rejected[reason] += 1
 
     # -- judging --------------------------------------------------------------------------
 
@@ -335,11 +378,13 @@ class CraneService:
     def _judge(self, steps: dict[int, tuple[float, dict[str, float]]], due: dict[int, float]):
         """One model step for each crane of ``steps`` (sensor time, values then), and verdicts."""
         features = self.estimator.features
+        needed = frozenset(features)
+        pick = operator.itemgetter(*features) if len(features) > 1 else _one(features[0])
         ready: list[int] = []
-        rows: list[list[float]] = []
+        rows: list[tuple[float, ...]] = []
         for cid, (_, values) in steps.items():
-            missing = [f for f in features if f not in values]
-            if missing:
+            if not needed.issubset(values):
+                missing = [f for f in features if f not in values]
                 if self.fusing:  # the loop starts once every input has been read
                     self.sessions[cid].take_readings(steps[cid][0])
                 self._emit(
@@ -352,7 +397,7 @@ class CraneService:
                 )
                 continue
             ready.append(cid)
-            rows.append([values[f] for f in features])
+            rows.append(pick(values))
         if not ready:
             return
         beam = self.crane.hoist.lifting_beam_mass
@@ -478,9 +523,9 @@ class CraneService:
         }
         if session.fusion is not None:
             session.verdict["fusion"] = session.fusion
-        self.metrics.verdict_count[verdict].inc()
+        self.metrics.counts.verdicts[verdict.value] += 1
         if math.isfinite(received):
-            self.metrics.latency.observe(now - received)
+            self.metrics.counts.observe(now - received)
             self._latencies.append(now - received)
         values = {**indicators, **advised, "data_age": age}
         if nominal:
@@ -648,6 +693,11 @@ class CraneService:
         return web.Response(
             body=generate_latest(self.metrics.registry), content_type="text/plain", charset="utf-8"
         )
+
+
+def _one(name: str) -> Callable[[dict[str, float]], tuple[float]]:
+    """A one-channel ``itemgetter`` that still returns a tuple."""
+    return lambda values: (values[name],)
 
 
 def _advice_flags(advice: dict | None) -> tuple[str, ...]:
