@@ -261,7 +261,7 @@ def main() -> None:
     ap.add_argument("--cranes", type=int, default=50)
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--fuzz", type=int, default=100_000)
-    ap.add_argument("--ramp", default="100,200,400")
+    ap.add_argument("--ramp", default="60,70,80,100,120,150,200")
     args = ap.parse_args()
     channels = plant_channels(load_scenario("paper-hazard"))
     print(f"machine: {os.cpu_count()} cores; model {args.model}")

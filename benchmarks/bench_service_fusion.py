@@ -11,7 +11,7 @@
    receipt-to-verdict latency, for each K of ``--cranes``.
 
 Usage: ``python benchmarks/bench_service_fusion.py MODEL_DIR [DATASET_DIR] [--speed 5]
-[--cranes 5,10,20] [--seconds 20]``.
+[--cranes 5,10,20] [--seconds 20] [--capacity-only]``.
 """
 
 from __future__ import annotations
@@ -133,9 +133,7 @@ async def settlement(model, crane, history, faults, duration, onset, speed, fold
         "latency_p99_ms": 1e3 * latency["p99"],
         "latency_p99_ms_retraining": p99(busy),
         "latency_p99_ms_not_retraining": p99(~busy),
-        "worst_latencies": [
-            (round(w - t_wall0, 2), round(1e3 * v, 1), r) for w, v, r in worst
-        ],
+        "worst_latencies": [(round(w - t_wall0, 2), round(1e3 * v, 1), r) for w, v, r in worst],
     }
 
 
@@ -179,6 +177,7 @@ def main() -> None:
     ap.add_argument("--cranes", default="5,10,20")
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--out", default="/tmp/bench-service-fusion.json")
+    ap.add_argument("--capacity-only", action="store_true", help="skip the settlement run")
     args = ap.parse_args()
 
     crane = load_crane()
@@ -189,10 +188,14 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp) / "settlement"
         folder.mkdir()
-        res = asyncio.run(
-            settlement(model, crane, history, faults, args.duration, args.onset, args.speed, folder)
-        )
-        print(json.dumps(res, indent=1, default=str))
+        res = {}
+        if not args.capacity_only:
+            res = asyncio.run(
+                settlement(
+                    model, crane, history, faults, args.duration, args.onset, args.speed, folder
+                )
+            )
+            print(json.dumps(res, indent=1, default=str))
         rows = []
         for k in (int(v) for v in args.cranes.split(",") if v):
             (Path(tmp) / f"c{k}").mkdir()
@@ -203,7 +206,7 @@ def main() -> None:
                 f"p50 {r['latency_p50_ms']:.1f} ms, p99 {r['latency_p99_ms']:.1f} ms, "
                 f"CPU {100 * r['cpu_share']:.0f}% of a core"
             )
-    for name in ("physics_error", "surrogate_error", "fused_error"):
+    for name in ("physics_error", "surrogate_error", "fused_error") if res else ():
         v = res[name]
         print(f"{name}: {'n/a' if not math.isfinite(v) else f'{100 * v:.1f}%'}")
     Path(args.out).write_text(json.dumps({"settlement": res, "capacity": rows}, default=str))
