@@ -3,11 +3,12 @@
 Per datagram: decode and check (:mod:`cranesense.stream.protocol`), admit its sequence number,
 store it, hold its values. A crane whose model step is due (its sensor time has reached the next
 step of its model clock: :meth:`~cranesense.stream.session.Session.step_due`) joins the next
-batch; the batch runs on the next turn of the event loop, so the verdict follows the datagram by
-the processing time alone. When the loop was held up, a batch judges every step that came due
-meanwhile, in order, each on the values held at its own time. A crane with no valid sample for
-``stale_periods`` sample periods is reported UNKNOWN, never SAFE, and so is one whose data or
-model failed. Times in s.
+batch; the batch runs on the next turn of the event loop, or, under load, ``batch_interval``
+after the last one began, so that the cranes due meanwhile share one model call (the verdict
+then follows the datagram by at most that interval plus the processing). When the loop was held
+up, a batch judges every step that came due meanwhile, in order, each on the values held at its
+own time. A crane with no valid sample for ``stale_periods`` sample periods is reported UNKNOWN,
+never SAFE, and so is one whose data or model failed. Times in s.
 """
 
 from __future__ import annotations
@@ -347,7 +348,8 @@ class CraneService:
             if not self._scheduled:
                 self._scheduled = True
                 loop = asyncio.get_running_loop()
-                wait = self._last_batch + self.config.batch_interval - received
+                interval = self.config.batch_interval
+                wait = min(interval, self._last_batch + interval - received)
                 if wait > 0:
                     self._batch = loop.call_later(wait, self._process)
                 else:
