@@ -22,9 +22,8 @@ import sqlite3
 import threading
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 SCHEMA_VERSION = 2
 _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
@@ -34,8 +33,9 @@ class StoreError(RuntimeError):
     """The database cannot be opened or written; the message names the file."""
 
 
-@dataclass(frozen=True)
-class SampleRow:
+# rows are named tuples: the service makes thousands a second, at a third of a frozen
+# dataclass's cost; the empty defaults are shared and never written to
+class SampleRow(NamedTuple):
     source: int
     sequence: int
     sensor_time: float
@@ -43,23 +43,21 @@ class SampleRow:
     values: Mapping[str, float]
 
 
-@dataclass(frozen=True)
-class VerdictRow:
+class VerdictRow(NamedTuple):
     source: int
     time: float
     verdict: str
     criteria: Sequence[str] = ()
     model_version: int = 0
-    values: Mapping[str, float] = field(default_factory=dict)
+    values: Mapping[str, float] = {}
     reasons: Sequence[str] = ()
 
 
-@dataclass(frozen=True)
-class EventRow:
+class EventRow(NamedTuple):
     time: float
     source: int | None
     kind: str
-    detail: Mapping[str, Any] = field(default_factory=dict)
+    detail: Mapping[str, Any] = {}
 
 
 def _migrations(sample_columns: Sequence[str], verdict_columns: Sequence[str]) -> list[list[str]]:

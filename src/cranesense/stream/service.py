@@ -57,10 +57,8 @@ class Advising(Protocol):
     def forget(self, crane_id: int) -> None: ...
 
 
-VERDICT_COLUMNS: tuple[str, ...] = (
-    *proto.VERDICT_FIELDS,
-    *(f"nominal_wheel_load_{w}" for w in WHEELS),
-)
+NOMINAL_COLUMNS: tuple[str, ...] = tuple(f"nominal_wheel_load_{w}" for w in WHEELS)
+VERDICT_COLUMNS: tuple[str, ...] = (*proto.VERDICT_FIELDS, *NOMINAL_COLUMNS)
 """Value columns of a stored verdict: its indicators, the data age and the nominal loads."""
 DRAIN = 128
 """Datagrams read per wake-up before a batch is judged: bounds the wait of the first one."""
@@ -431,8 +429,18 @@ class CraneService:
             return
         col = {name: k for k, name in enumerate(self.estimator.outputs)}
         loads = y[:, [col[f"wheel_load_{w}"] for w in WHEELS]]
-        nominals = [self._nominal(m) for m in masses]
-        n0 = np.array([[n[w] for w in WHEELS] for n in nominals])
+        # the cranes of a batch mostly carry the same load: each mass's nominal loads once
+        per_mass: dict[float, tuple[dict[str, float], list[float], dict[str, float]]] = {}
+        for m in masses:
+            if m not in per_mass:
+                n = self._nominal(m)
+                per_mass[m] = (
+                    n,
+                    [n[w] for w in WHEELS],
+                    {k: n[w] for k, w in zip(NOMINAL_COLUMNS, WHEELS, strict=True)},
+                )
+        nominals = [per_mass[m] for m in masses]
+        n0 = np.array([n[1] for n in nominals])
         judged = assess_batch(
             loads, y[:, col["lateral_offset"]], y[:, col["vertical_lift"]], n0, self.crane.safety
         )
@@ -448,7 +456,8 @@ class CraneService:
                 verdict, criteria, reasons = self._fusion_verdict(
                     cid, fused[i], verdict, criteria, list(reasons)
                 )
-            self._emit(cid, verdict, criteria, reasons, out, due[cid], nominals[i])
+            nominal, _, columns = nominals[i]
+            self._emit(cid, verdict, criteria, reasons, out, due[cid], nominal, columns)
 
     def _fusion_verdict(
         self,
@@ -503,6 +512,7 @@ class CraneService:
         indicators: dict[str, float],
         received: float,
         nominal: dict[str, float] | None = None,
+        nominal_columns: dict[str, float] | None = None,
     ) -> None:
         now = self.clock()
         wall = time.time()
@@ -530,8 +540,8 @@ class CraneService:
             self.metrics.counts.observe(now - received)
             self._latencies.append(now - received)
         values = {**indicators, **advised, "data_age": age}
-        if nominal:
-            values.update({f"nominal_wheel_load_{w}": v for w, v in nominal.items()})
+        if nominal_columns:
+            values.update(nominal_columns)
         # stored with the batch (one queue hand-over for all its cranes)
         self._verdict_rows.append(
             VerdictRow(cid, wall, verdict.value, criteria, version, values, reasons)
