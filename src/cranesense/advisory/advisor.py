@@ -91,13 +91,11 @@ class _Wind:
         self._rows = np.empty((capacity, 4))
         self._start = 0
         self._end = 0
+        self.newest_time = -math.inf
+        """Time of the newest sample [s] (-inf before the first)."""
 
     def __len__(self) -> int:
         return self._end - self._start
-
-    @property
-    def newest_time(self) -> float:
-        return float(self._rows[self._end - 1, 0])
 
     def append(self, t: float, speed: float, direction: float) -> None:
         if self._end == self._rows.shape[0]:
@@ -111,6 +109,7 @@ class _Wind:
             self._start, self._end = 0, len(live)
         self._rows[self._end] = (t, speed, math.cos(direction), math.sin(direction))
         self._end += 1
+        self.newest_time = t
 
     def drop_before(self, t: float) -> None:
         live = self._rows[self._start : self._end, 0]
@@ -173,7 +172,7 @@ class Advisor:
         direction = float(measured.get("wind_direction", 0.0))
         st.alarm.update(now, wind, factor)
         w = st.wind
-        if math.isfinite(wind) and math.isfinite(now) and (not len(w) or now >= w.newest_time):
+        if math.isfinite(wind) and math.isfinite(now) and now >= w.newest_time:
             w.append(now, abs(wind), direction)
         if now - st.last < self.settings.refresh:
             return None
