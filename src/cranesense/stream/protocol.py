@@ -13,7 +13,6 @@ import functools
 import hashlib
 import hmac
 import math
-import operator
 import struct
 import zlib
 from dataclasses import dataclass, field
@@ -263,8 +262,7 @@ class _Layout:
     values: struct.Struct
     channels: tuple[Channel, ...]
     names: tuple[str, ...]
-    lows: tuple[float, ...]
-    highs: tuple[float, ...]
+    bounds: tuple[tuple[float, float], ...]
 
 
 @functools.lru_cache(maxsize=1024)
@@ -278,8 +276,7 @@ def _layout(mask: int) -> _Layout | None:
         struct.Struct(f"<{len(ids)}f"),
         chans,
         tuple(c.name for c in chans),
-        tuple(c.low for c in chans),
-        tuple(c.high for c in chans),
+        tuple((c.low, c.high) for c in chans),
     )
 
 
@@ -294,11 +291,11 @@ def _decode_sample(payload: bytes, crane_id: int, seq: int, timestamp: float) ->
         n = len(layout.names)
         return Rejected(Reason.BAD_LENGTH, f"{n} channels in {len(payload)} bytes")
     raw = layout.values.unpack_from(payload, 4)
-    # the ranges are finite, so the comparisons also refuse NaN and Inf
-    if not (all(map(operator.le, layout.lows, raw)) and all(map(operator.ge, layout.highs, raw))):
-        return _refuse_value(layout, raw)
-    # the layout gives as many names as values
-    return Sample(crane_id, seq, timestamp, dict(zip(layout.names, raw, strict=False)))
+    # the ranges are finite, so one comparison also refuses NaN and Inf
+    for value, (low, high) in zip(raw, layout.bounds, strict=True):
+        if not low <= value <= high:
+            return _refuse_value(layout, raw)
+    return Sample(crane_id, seq, timestamp, dict(zip(layout.names, raw, strict=True)))
 
 
 def _refuse_value(layout: _Layout, raw: tuple[float, ...]) -> Rejected:
