@@ -47,6 +47,12 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def cpu_ticks() -> tuple[int, int]:
+    """(steal, total) jiffies of all CPUs: a shared VM's host may run others on our cores."""
+    fields = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    return fields[7], sum(fields[:8])
+
+
 def health(base: str) -> dict:
     with urllib.request.urlopen(base + "/health", timeout=5) as r:
         return json.loads(r.read())
@@ -130,6 +136,7 @@ def load_run(service: Service, folder: Path, cranes: int, seconds: float) -> dic
     scenario.write_text(scenario_toml(load_scenario("paper-hazard").replace(duration=seconds)))
     before = health(service.base)
     cpu0, t0 = cpu_seconds(service.proc.pid), time.monotonic()
+    steal0, total0 = cpu_ticks()
     emulator = subprocess.run(
         [
             *CLI,
@@ -151,6 +158,7 @@ def load_run(service: Service, folder: Path, cranes: int, seconds: float) -> dic
     time.sleep(0.5)
     after = health(service.base)
     wall = time.monotonic() - t0
+    steal1, total1 = cpu_ticks()
     return {
         "cranes": cranes,
         "rate": sent / seconds,
@@ -164,6 +172,7 @@ def load_run(service: Service, folder: Path, cranes: int, seconds: float) -> dic
         "p50_ms": 1e3 * after["latency"]["p50"],
         "p99_ms": 1e3 * after["latency"]["p99"],
         "cpu": (cpu_seconds(service.proc.pid) - cpu0) / wall,
+        "steal": (steal1 - steal0) / max(total1 - total0, 1),
     }
 
 
@@ -275,14 +284,14 @@ def main() -> None:
                 f"load: {r['cranes']} cranes at 100 Hz ({r['rate']:,.0f} datagrams/s) for "
                 f"{args.seconds:g} s: {r['lost']} of {r['sent']} lost, latency p50 "
                 f"{r['p50_ms']:.2f} ms, p99 {r['p99_ms']:.2f} ms, service CPU {r['cpu']:.0%}, "
-                f"rejected {r['rejected']}"
+                f"rejected {r['rejected']}; CPU time stolen by the VM's host {r['steal']:.1%}"
             )
             for cranes in (int(c) for c in args.ramp.split(",") if c):
                 r = load_run(service, folder, cranes, 10.0)
                 ok = r["lost"] == 0 and r["p99_ms"] <= 20.0
                 print(
                     f"ramp: {cranes} cranes ({r['rate']:,.0f}/s): lost {r['lost']}, p99 "
-                    f"{r['p99_ms']:.2f} ms, CPU {r['cpu']:.0%} -> "
+                    f"{r['p99_ms']:.2f} ms, CPU {r['cpu']:.0%}, stolen {r['steal']:.1%} -> "
                     f"{'sustained' if ok else 'NOT sustained'}"
                 )
                 if not ok:
