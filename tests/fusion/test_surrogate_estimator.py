@@ -70,3 +70,20 @@ def test_artifact_for_another_crane_is_refused(model, tmp_path, crane):
     other = crane.with_values(trolley={"mass": 9000.0})
     with pytest.raises(ArtifactError, match="spec"):
         SurrogateEstimator.from_artifact(folder, other)
+
+
+@pytest.mark.parametrize("features", ["table1", "doe3"])
+def test_step_leaves_the_callers_inputs_unchanged(tmp_path, features):
+    # doe3 has no angle to encode, so its inputs reach the scaling as the caller's own array
+    folder = tmp_path / "lhs4"
+    write_dataset(folder, lhs(4, PAPER_BOUNDS, seed=3), duration=1.0, output_rate=25.0)
+    data = read_dataset(folder, (*FEATURE_SETS[features], *OUTPUTS))
+    fitted = SurrogateRegressor(
+        features=features, lstm_size=4, gru_size=2, batch_size=4, chunk_length=25, n_threads=1,
+        max_iter=2, seed=1,
+    ).fit(data)  # fmt: skip
+    est = SurrogateEstimator(fitted)
+    x = inputs(fitted, 3, seed=4)
+    before = x.copy()
+    est.step([1, 2, 3], x)
+    np.testing.assert_array_equal(x, before)

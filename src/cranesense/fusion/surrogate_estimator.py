@@ -93,8 +93,7 @@ class SurrogateEstimator:
         arr = np.asarray(x, dtype=np.float64)
         if not np.isfinite(arr).all():
             raise ValueError("non-finite input; the cranes' states are left unchanged")
-        xs = encode(arr, self._features)
-        xs -= self._x_min
+        xs = encode(arr, self._features) - self._x_min  # a new array: the caller's x stays
         xs *= self._x_scale
         xs = xs.astype(np.float32)
         fresh = [i for i, k in enumerate(keys) if k in self._fresh] if self._fresh else []
