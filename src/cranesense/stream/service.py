@@ -196,8 +196,6 @@ class CraneService:
         self.config = config if config is not None else ServiceConfig()
         self.clock = clock
         self.sessions: dict[int, Session] = {}
-        self.rejections: Counter[str] = Counter()
-        self.accepted = 0
         self.metrics = _Metrics()
         self._nominal = NominalLoads(crane)
         self._due: dict[int, float] = {}
@@ -274,6 +272,16 @@ class CraneService:
         self.stopped.set()
 
     @property
+    def accepted(self) -> int:
+        """Valid samples taken so far."""
+        return self.metrics.counts.accepted
+
+    @property
+    def rejections(self) -> Counter[str]:
+        """Rejected datagrams so far, by reason."""
+        return self.metrics.counts.rejected
+
+    @property
     def fusing(self) -> bool:
         """Whether the cranes run the data-model fusion loop."""
         return isinstance(self.estimator, FusionBank)
@@ -333,7 +341,6 @@ class CraneService:
         if why is not None:
             self._reject(why)
             return None
-        self.accepted += 1
         self.metrics.counts.accepted += 1
         row = SampleRow(msg.crane_id, msg.sequence, msg.timestamp, time.time(), msg.values)
         was_stale = session.stale
@@ -355,7 +362,6 @@ class CraneService:
         return row
 
     def _reject(self, reason: str) -> None:
-        self.rejections[reason] += 1
         self.metrics.counts.rejected[reason] += 1
 
     # -- judging --------------------------------------------------------------------------
@@ -539,9 +545,8 @@ class CraneService:
         if math.isfinite(received):
             self.metrics.counts.observe(now - received)
             self._latencies.append(now - received)
-        values = {**indicators, **advised, "data_age": age}
-        if nominal_columns:
-            values.update(nominal_columns)
+        shown = {**indicators, **advised, "data_age": age}
+        values = {**shown, **nominal_columns} if nominal_columns else shown
         # stored with the batch (one queue hand-over for all its cranes)
         self._verdict_rows.append(
             VerdictRow(cid, wall, verdict.value, criteria, version, values, reasons)
@@ -555,7 +560,7 @@ class CraneService:
                 proto.Verdict[verdict.value],
                 tuple(c for c in criteria if c in proto.CRITERIA),
                 version,
-                {**indicators, **advised, "data_age": age},
+                shown,
                 flags,
             )
             self._out.sendto(proto.encode_verdict(msg, self.config.key))
