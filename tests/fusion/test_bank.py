@@ -5,13 +5,13 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
-import pytest
 
 from cranesense.fusion.bank import MOVE_CHANNEL, FusionBank
 from cranesense.fusion.loop import Fusion, FusionConfig
 from cranesense.fusion.plant import Plant
 from cranesense.scenario import PlantFaults, parse_faults
 from cranesense.spec import load_crane
+from tests.tolerances import EPS32, float32_atol
 
 CRANE = load_crane()
 CONFIG = FusionConfig(retrain_mode="inline")
@@ -38,6 +38,7 @@ def test_batched_cranes_match_one_loop_each(tiny_model):
     bank = FusionBank(tiny_model, CRANE, CONFIG)
     alone = {k: Fusion(tiny_model, CRANE, CONFIG) for k in streams}
     n = min(len(v) for v in streams.values())
+    in_network_units = tiny_model.output_scaler_.scale_
     last = {}
     for j in range(n):
         # cranes arrive in a different order each step, and one sits out every third step
@@ -53,9 +54,13 @@ def test_batched_cranes_match_one_loop_each(tiny_model):
             readings = {c: v for c, v in s.readings.items() if c != MOVE_CHANNEL}
             ref = alone[k].update(replace(s, readings=readings, new_move=new_move))
             got = fused[keys.index(k)]
-            np.testing.assert_allclose(got.estimate.wheel_loads, ref.wheel_loads, rtol=1e-4)
-            np.testing.assert_allclose(got.estimate.surrogate, ref.surrogate, rtol=1e-4, atol=1e-6)
-            assert got.outputs[:4] == pytest.approx(ref.wheel_loads, rel=1e-4)
+            # the batched model step rounds in float32 as it likes; the filters carry it on
+            loads = float32_atol(ref.wheel_loads, ulps=1e3)
+            np.testing.assert_allclose(got.estimate.wheel_loads, ref.wheel_loads, atol=loads)
+            np.testing.assert_allclose(got.outputs[:4], ref.wheel_loads, atol=loads)
+            # the raw outputs, compared in the network's units (each channel's range is 1)
+            unit_error = (got.estimate.surrogate - ref.surrogate) * in_network_units
+            assert np.max(np.abs(unit_error)) <= 1e3 * EPS32
             assert got.model_version == ref.model_version == 1
     assert set(bank.cranes) == set(streams)
 

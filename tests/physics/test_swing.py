@@ -84,9 +84,7 @@ def swing_energy(r, m: float) -> np.ndarray:
 
 
 def test_undamped_swing_keeps_its_energy(still_crane):
-    sc = still_scenario(
-        payload={"theta0": 0.3, "phi0": 0.2, "phi_rate0": 0.1}, duration=60.0
-    )
+    sc = still_scenario(payload={"theta0": 0.3, "phi0": 0.2, "phi_rate0": 0.1}, duration=60.0)
     r = simulate(sc, still_crane)
     e = swing_energy(r, payload_mass(still_crane, sc))
     assert np.max(np.abs(e / e[0] - 1)) < 1e-3
@@ -114,6 +112,6 @@ def test_hoisting_changes_rope_length_and_conserves_swing_sense(still_crane):
     r = simulate(sc, still_crane)
     assert r["rope_length"][-1] == pytest.approx(L - 1.0, abs=1e-6)
     # shortening the rope pumps the swing up (l^(3/2) theta_max is adiabatically invariant)
-    first = np.abs(r["theta"][: 400]).max()
+    first = np.abs(r["theta"][:400]).max()
     last = np.abs(r["theta"][-400:]).max()
     assert last > first

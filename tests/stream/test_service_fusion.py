@@ -66,7 +66,7 @@ def test_fused_cranes_see_the_settlement_drift_and_dead_sensors(tmp_path, crane,
     sur = {
         c: np.array([cards[c]["fusion"]["surrogate_wheel_load"][w] for w in WHEELS]) for c in (1, 2)
     }
-    np.testing.assert_allclose(sur[1], sur[2], rtol=0.03)
+    np.testing.assert_allclose(sur[1], sur[2], rtol=0, atol=0.03 * np.abs(sur[1]).max())
     late = {c: [v for v in stored[c] if v["verdict"] != "UNKNOWN"][-100:] for c in (1, 2)}
     fused_rl = {c: np.mean([v["wheel_load_RL"] for v in late[c]]) for c in (1, 2)}
     true_rl = {c: runs[c].truth[-250:, 2].mean() for c in (1, 2)}

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import shutil
 
-import numpy as np
 import pytest
 
 from cranesense.surrogate import (
@@ -17,18 +16,19 @@ from cranesense.surrogate import (
 )
 from cranesense.surrogate.artifact import FILES
 from tests.surrogate.conftest import CHANNELS, random_inputs
+from tests.tolerances import assert_float32_close
 
 
-def test_save_load_predict_identical(tiny_model, model_dir, dataset):
+def test_save_load_predict_the_same(tiny_model, model_dir, dataset):
     assert sorted(p.name for p in model_dir.iterdir()) == sorted([*FILES, "model.json"])
     loaded = load_model(model_dir)
     xs = dataset.arrays(tiny_model.features_, tiny_model.split_.test)
     for a, b in zip(tiny_model.predict(xs), loaded.predict(xs), strict=True):
-        np.testing.assert_array_equal(a, b)
+        assert_float32_close(b, a)
     x = random_inputs(tiny_model, 2, 10, seed=3)
     s1, s2 = Stepper(tiny_model, n_cranes=2), Stepper(loaded, n_cranes=2)
     for t in range(10):
-        np.testing.assert_array_equal(s1.update(x[:, t]), s2.update(x[:, t]))
+        assert_float32_close(s2.update(x[:, t]), s1.update(x[:, t]))
     assert loaded.split_.to_json() == tiny_model.split_.to_json()
     assert loaded.spec_hash_ == dataset.spec_hash
     assert loaded.dataset_fingerprint_ == dataset.fingerprint

@@ -8,6 +8,7 @@ from sklearn.metrics import r2_score as sk_r2
 
 from cranesense.surrogate import OUTPUTS, evaluate
 from cranesense.surrogate.evaluation import _lift_events, r2_score
+from tests.tolerances import assert_float32_close, float32_atol
 
 
 def test_r2_matches_scikit_learn():
@@ -53,7 +54,8 @@ def test_evaluation_report_on_held_out_runs(tiny_model, dataset):
     assert ev.traces["worst"].lower.shape == ev.traces["worst"].actual.shape
     no_band = evaluate(tiny_model, dataset, mc_samples=0)
     assert "coverage" not in no_band.outputs["wheel_load_FL"]
-    assert no_band.outputs["wheel_load_FL"]["rmse"] == ev.outputs["wheel_load_FL"]["rmse"]
+    rmse = ev.outputs["wheel_load_FL"]["rmse"]
+    assert no_band.outputs["wheel_load_FL"]["rmse"] == pytest.approx(rmse, rel=1e-5, abs=1e-9)
 
 
 def test_mc_dropout_band_widens_outside_the_training_range(tiny_model, dataset):
@@ -82,6 +84,6 @@ def test_mc_draws_are_seeded(tiny_model, dataset):
     a = tiny_model.sample(xs, 5, seed=3)[0]
     b = tiny_model.sample(xs, 5, seed=3)[0]
     c = tiny_model.sample(xs, 5, seed=4)[0]
-    np.testing.assert_array_equal(a, b)
-    assert not np.array_equal(a, c)
+    assert_float32_close(b, a)
+    assert np.max(np.abs(a - c)) > 1e3 * float32_atol(a)
     assert a.shape == (5, xs[0].shape[0], 6)

@@ -9,6 +9,7 @@ import torch
 from cranesense.surrogate import Stepper
 from cranesense.surrogate.network import StepNet
 from tests.surrogate.conftest import random_inputs
+from tests.tolerances import assert_float32_close
 
 
 def _stream(stepper, x):
@@ -47,7 +48,8 @@ def test_each_crane_keeps_its_own_state(tiny_model):
     x = random_inputs(tiny_model, 2, 20, seed=5)
     both = _stream(Stepper(tiny_model, n_cranes=2), x)
     alone = _stream(Stepper(tiny_model, n_cranes=1), x[1:])
-    np.testing.assert_allclose(both[1], alone[0], rtol=0, atol=1e-9 * np.abs(alone).max())
+    # a row of a batch of two need not round as the same row alone (float32 kernels)
+    assert_float32_close(both[1], alone[0])
     assert not np.allclose(both[0], both[1])
 
 
@@ -62,7 +64,7 @@ def test_reset_one_crane_and_read_only_properties(tiny_model):
     h1, _, _ = st.state
     assert np.all(h1[0] == 0) and np.any(h1[1] != 0)
     again = st.update(x[:, 0])
-    np.testing.assert_allclose(again[0], first[0], rtol=1e-6)
+    assert_float32_close(again[0], first[0])
     assert st.features == tiny_model.features_ and st.outputs == tiny_model.outputs_
     with pytest.raises(AttributeError):
         st.n_cranes = 3  # type: ignore[misc]

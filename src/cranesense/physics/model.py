@@ -25,10 +25,52 @@ U_TROLLEY_TORQUE, U_GANTRY_TORQUE, U_HOIST_SPEED, U_HOIST_ACCEL, U_WIND = range(
 NINPUT = 5
 
 # parameters
-(M_T, M_G, M_P, GRAV, I_PITCH, I_ROLL, HC, XS_REL, YS_REL, HS_REL, HCP_REL, R_W, ADH, CRR,
- MU_LAT, K_LAT, C_LAT, K_W, C_W, CLR, K_F, C_F, R_G, ADH_G, DRV_FRAC_G, CRR_G, HALF_RHO,
- CA_TX, CA_TY, CA_PX, CA_PY, CA_GY, WCOS, WSIN, WFACTOR, X_FREE, Y_FREE, VARIANT, L_MIN,
- TORQUE_ARM, N_DRIVEN, V_EPS, V_MAX, V_MAX_G) = range(44)
+(
+    M_T,
+    M_G,
+    M_P,
+    GRAV,
+    I_PITCH,
+    I_ROLL,
+    HC,
+    XS_REL,
+    YS_REL,
+    HS_REL,
+    HCP_REL,
+    R_W,
+    ADH,
+    CRR,
+    MU_LAT,
+    K_LAT,
+    C_LAT,
+    K_W,
+    C_W,
+    CLR,
+    K_F,
+    C_F,
+    R_G,
+    ADH_G,
+    DRV_FRAC_G,
+    CRR_G,
+    HALF_RHO,
+    CA_TX,
+    CA_TY,
+    CA_PX,
+    CA_PY,
+    CA_GY,
+    WCOS,
+    WSIN,
+    WFACTOR,
+    X_FREE,
+    Y_FREE,
+    VARIANT,
+    L_MIN,
+    TORQUE_ARM,
+    N_DRIVEN,
+    V_EPS,
+    V_MAX,
+    V_MAX_G,
+) = range(44)
 WX0 = 44  # 4 wheel x offsets from the CoM
 WY0 = 48  # 4 wheel y offsets
 SETTLE0 = 52  # 4 rail settlements
@@ -37,13 +79,35 @@ KINV0 = 60  # 3x3 bilateral compliance, row major
 NPARAM = 69
 
 CHANNELS: tuple[str, ...] = (
-    "time", "trolley_x", "trolley_speed", "gantry_y", "gantry_speed",
-    "theta", "phi", "theta_rate", "phi_rate", "rope_length", "rope_tension",
-    "wheel_load_FL", "wheel_load_FR", "wheel_load_RL", "wheel_load_RR",
-    "lateral_offset", "vertical_lift", "wind_speed",
-    "trolley_torque", "gantry_torque", "hoist_speed", "hoist_torque",
-    "rail_gap_FL", "rail_gap_FR", "rail_gap_RL", "rail_gap_RR",
-    "pitch", "roll", "trolley_accel",
+    "time",
+    "trolley_x",
+    "trolley_speed",
+    "gantry_y",
+    "gantry_speed",
+    "theta",
+    "phi",
+    "theta_rate",
+    "phi_rate",
+    "rope_length",
+    "rope_tension",
+    "wheel_load_FL",
+    "wheel_load_FR",
+    "wheel_load_RL",
+    "wheel_load_RR",
+    "lateral_offset",
+    "vertical_lift",
+    "wind_speed",
+    "trolley_torque",
+    "gantry_torque",
+    "hoist_speed",
+    "hoist_torque",
+    "rail_gap_FL",
+    "rail_gap_FR",
+    "rail_gap_RL",
+    "rail_gap_RR",
+    "pitch",
+    "roll",
+    "trolley_accel",
 )
 """Output channels, in the order ``evaluate`` writes them."""
 NCHANNEL = len(CHANNELS)
@@ -83,8 +147,14 @@ def drive_torque(command: float, speed: float, max_speed: float) -> float:
 
 @njit(cache=True)
 def evaluate(
-    t: float, s: np.ndarray, p: np.ndarray, u: np.ndarray, dt_in: float,
-    ds: np.ndarray, ch: np.ndarray, with_channels: bool,
+    t: float,
+    s: np.ndarray,
+    p: np.ndarray,
+    u: np.ndarray,
+    dt_in: float,
+    ds: np.ndarray,
+    ch: np.ndarray,
+    with_channels: bool,
 ) -> None:
     """State derivative ``ds`` at time ``t``; output channels into ``ch`` if asked."""
     g = p[GRAV]
@@ -139,11 +209,25 @@ def evaluate(
     x_free = p[X_FREE] > 0.0
     y_free = p[Y_FREE] > 0.0
     x_dd, y_dd, th_dd, ph_dd, tension = swing_accelerations(
-        s[TH], s[THD], s[PH], s[PHD], l, l_d, l_dd, m_p, g,
-        f_px, f_py, 0.0,
-        m_t, m_t + p[M_G],
-        traction + rolling + f_tx, g_traction + g_rolling + f_gy + f_ty,
-        x_free, y_free, variant,
+        s[TH],
+        s[THD],
+        s[PH],
+        s[PHD],
+        l,
+        l_d,
+        l_dd,
+        m_p,
+        g,
+        f_px,
+        f_py,
+        0.0,
+        m_t,
+        m_t + p[M_G],
+        traction + rolling + f_tx,
+        g_traction + g_rolling + f_gy + f_ty,
+        x_free,
+        y_free,
+        variant,
     )
     ex, ey, ez = rope_direction(s[TH], s[PH], variant)
 

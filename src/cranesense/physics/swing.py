@@ -51,13 +51,24 @@ def rope_direction(th: float, ph: float, variant: int) -> tuple[float, float, fl
 
 @njit(cache=True)
 def swing_accelerations(
-    th: float, th_d: float, ph: float, ph_d: float,
-    l: float, l_d: float, l_dd: float,
-    m: float, g: float,
-    fpx: float, fpy: float, fpz: float,
-    trolley_mass: float, lateral_mass: float,
-    fx: float, fy: float,
-    x_free: bool, y_free: bool,
+    th: float,
+    th_d: float,
+    ph: float,
+    ph_d: float,
+    l: float,
+    l_d: float,
+    l_dd: float,
+    m: float,
+    g: float,
+    fpx: float,
+    fpy: float,
+    fpz: float,
+    trolley_mass: float,
+    lateral_mass: float,
+    fx: float,
+    fy: float,
+    x_free: bool,
+    y_free: bool,
     variant: int,
 ) -> tuple[float, float, float, float, float]:
     """Carriage and swing accelerations and the rope tension.
