@@ -15,10 +15,13 @@ def crane() -> CraneSpec:
 
 @pytest.fixture(scope="session")
 def still_crane(crane: CraneSpec) -> CraneSpec:
-    """The preset with no aerodynamic area on the hoisted load (an undamped pendulum)."""
+    """The preset with no aerodynamic area on the hoisted load (an undamped pendulum), on brakes
+    that hold whatever the swing pulls (the closed forms hang the load from a fixed point)."""
     return crane.with_values(
         hoist={"lifting_beam_area_x": 0.0, "lifting_beam_area_y": 0.0},
         gate={"area_x": 0.0, "area_y": 0.0},
+        trolley={"adhesion": 10.0, "sliding_friction": 10.0},
+        gantry={"adhesion": 10.0, "sliding_friction": 10.0},
     )
 
 

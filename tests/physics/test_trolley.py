@@ -59,6 +59,8 @@ def test_steady_lateral_wind_load_transfer_matches_statics(crane):
 
 
 def test_steady_longitudinal_wind_load_transfer_matches_statics(crane):
+    # 30 m/s blows the preset's trolley off its brakes (test_carriage.py): hold it harder
+    crane = crane.with_values(trolley={"adhesion": 10.0, "sliding_friction": 10.0})
     sc = still_scenario(wind=steady_wind(0.0), duration=8.0)
     r = simulate(sc, crane)
     tr, ae = crane.trolley, crane.aerodynamics

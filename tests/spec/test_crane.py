@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import get_args
+
 import pytest
 
 from cranesense.spec import CraneSpec, SpecError, crane_presets, load_crane, parse_crane
@@ -12,6 +14,8 @@ def leaf_keys(model: type, prefix: str = "") -> list[str]:
     keys = []
     for name, field in model.model_fields.items():
         ann = field.annotation
+        groups = [a for a in get_args(ann) if hasattr(a, "model_fields")]  # an optional group
+        ann = groups[0] if groups else ann
         if isinstance(ann, type) and hasattr(ann, "model_fields"):
             keys += leaf_keys(ann, f"{prefix}{name}.")
         elif name not in {"name", "description", "provenance"}:

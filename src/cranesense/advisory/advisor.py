@@ -18,7 +18,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cranesense.advisory.table import AdviceTable, Lookup, table_for
-from cranesense.advisory.wind_alarm import WindAlarm, WindAlarmState, load_dependent_factor
+from cranesense.advisory.wind_alarm import WindAlarm, WindAlarmState
+from cranesense.safety.storm import gate_hoisted, load_dependent_factor, load_wind_area
 from cranesense.spec import CraneSpec
 
 GUST_SECONDS = 3.0
@@ -196,20 +197,13 @@ class Advisor:
 
         ``area_ratio`` scales the crane's gate area (a different gate on the beam).
         """
-        cr = self.crane
-        area = max(cr.hoist.lifting_beam_area_x, cr.hoist.lifting_beam_area_y)
-        if self._gate_mass(hoisted_mass) > 0.0:
-            area += area_ratio * max(cr.gate.area_x, cr.gate.area_y)
-        return load_dependent_factor(
-            hoisted_mass,
-            cr.aerodynamics.drag_coefficient_gate * area,
-            self.settings.reference_area_per_mass,
-        )
+        area = load_wind_area(self.crane, hoisted_mass, area_ratio)
+        return load_dependent_factor(hoisted_mass, area, self.settings.reference_area_per_mass)
 
     def _gate_mass(self, hoisted: float) -> float:
         # a load pin reads the beam with noise: a gate hangs above 5% of the rated one
         gate = hoisted - self.crane.hoist.lifting_beam_mass
-        return gate if gate > 0.05 * self.crane.gate.rated_mass else 0.0
+        return gate if gate_hoisted(self.crane, hoisted) else 0.0
 
     def _advise(
         self, crane_id: int, st: _Crane, hoisted: float, factor: float, now: float

@@ -12,7 +12,10 @@ import enum
 import math
 from dataclasses import dataclass
 
+from cranesense.safety.storm import load_dependent_factor
 from cranesense.spec.crane import Advisory
+
+__all__ = ["WindAlarm", "WindAlarmState", "load_dependent_factor"]
 
 
 class WindAlarmState(enum.StrEnum):
@@ -21,25 +24,6 @@ class WindAlarmState(enum.StrEnum):
     NORMAL = "normal"
     PRE_ALARM = "pre_alarm"
     ALARM = "alarm"
-
-
-def load_dependent_factor(
-    hoisted_mass: float, wind_area: float, reference_area_per_mass: float
-) -> float:
-    """``sqrt(a_ref * m_H / A_W)``, at most 1: a load with more wind area lowers the limits.
-
-    Parameters
-    ----------
-    hoisted_mass
-        Everything on the rope, gate and lifting beam [kg].
-    wind_area
-        The load's wind area, drag coefficient times projected area [m^2].
-    reference_area_per_mass
-        Wind area per mass the crane's wind table assumes [m^2/kg] (1.2 m^2/t).
-    """
-    if wind_area <= 0.0:
-        return 1.0
-    return min(1.0, math.sqrt(reference_area_per_mass * max(hoisted_mass, 0.0) / wind_area))
 
 
 @dataclass

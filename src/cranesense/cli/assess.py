@@ -11,7 +11,7 @@ import typer
 from cranesense.cli._common import console, fail, user_errors
 from cranesense.cli.render import print_assessment
 from cranesense.cli.runfile import RunFile, load_run
-from cranesense.safety import Assessment, assess_frame
+from cranesense.safety import Assessment, Operation, assess_operation
 
 
 def assess(
@@ -30,9 +30,12 @@ def assess(
 
 
 def assess_run_file(rf: RunFile) -> Assessment:
-    """:func:`assess_frame` on a run file with its nominal loads and the crane's limits."""
+    """:func:`assess_operation` on a run file: Table 3 and the storm criteria, with its
+    nominal loads, its crane and the operation its scenario describes."""
     try:
-        return assess_frame(rf.channels, rf.nominal_wheel_load, rf.crane.safety)
+        with user_errors():
+            operation = Operation.of(rf.scenario(), rf.crane)
+        return assess_operation(rf.channels, rf.nominal_wheel_load, rf.crane, operation)
     except ValueError as exc:
         fail(f"{rf.path}: cannot assess: {exc}")
 

@@ -13,12 +13,18 @@ import math
 import numpy as np
 from numba import njit
 
-from cranesense.physics.swing import load_velocity, rope_direction, swing_accelerations
+from cranesense.physics.carriage import PIN_SHEAR_TIME, brake_forces, buffer_force
+from cranesense.physics.swing import (
+    carriage_inertia,
+    load_velocity,
+    rope_direction,
+    swing_accelerations,
+)
 from cranesense.physics.trolley import contact_load, dahl_rate, flange_force
 
-# state
-X, XD, Y, YD, TH, THD, PH, PHD, L, W, WD, PITCH, PITCHD, ROLL, ROLLD, S, SD, FLAT = range(18)
-NSTATE = 18
+# state; PIN: 1 while the storm pin holds, falling to 0 as it shears
+X, XD, Y, YD, TH, THD, PH, PHD, L, W, WD, PITCH, PITCHD, ROLL, ROLLD, S, SD, FLAT, PIN = range(19)
+NSTATE = 19
 
 # inputs on the grid
 U_TROLLEY_TORQUE, U_GANTRY_TORQUE, U_HOIST_SPEED, U_HOIST_ACCEL, U_WIND = range(5)
@@ -61,8 +67,8 @@ NINPUT = 5
     WCOS,
     WSIN,
     WFACTOR,
-    X_FREE,
-    Y_FREE,
+    BRAKE_T,
+    BRAKE_G,
     VARIANT,
     L_MIN,
     TORQUE_ARM,
@@ -76,7 +82,33 @@ WY0 = 48  # 4 wheel y offsets
 SETTLE0 = 52  # 4 rail settlements
 DRIVEN0 = 56  # 4 driven-wheel flags
 KINV0 = 60  # 3x3 bilateral compliance, row major
-NPARAM = 69
+# brakes: the trolley's static and kinetic friction coefficients (times its braked wheels'
+# loads), the gantry's holding and sliding forces (brakes and clamps), the storm pin's force,
+# travel ranges, end buffers and end stops
+(
+    MU_HOLD_T,
+    MU_SLIDE_T,
+    HOLD_G,
+    SLIDE_G,
+    PIN_F,
+    X_LO,
+    X_HI,
+    KB_T,
+    CB_T,
+    STROKE_T,
+    KS_T,
+    CS_T,
+    HB_REL,
+    Y_LO,
+    Y_HI,
+    KB_G,
+    CB_G,
+    STROKE_G,
+    KS_G,
+    CS_G,
+) = range(69, 89)
+BRAKED0 = 89  # 4 braked-wheel flags
+NPARAM = 93
 
 CHANNELS: tuple[str, ...] = (
     "time",
@@ -108,6 +140,13 @@ CHANNELS: tuple[str, ...] = (
     "pitch",
     "roll",
     "trolley_accel",
+    "buffer_force_trolley",
+    "buffer_stroke_trolley",
+    "buffer_force_gantry",
+    "buffer_stroke_gantry",
+    "brake_force_trolley",
+    "brake_force_gantry",
+    "storm_pin",
 )
 """Output channels, in the order ``evaluate`` writes them."""
 NCHANNEL = len(CHANNELS)
@@ -162,8 +201,15 @@ def evaluate(
     m_p = p[M_P]
     variant = int(p[VARIANT])
 
-    torque = drive_torque(_interp(u, U_TROLLEY_TORQUE, t, dt_in), s[XD], p[V_MAX])
-    gantry_torque = drive_torque(_interp(u, U_GANTRY_TORQUE, t, dt_in), s[YD], p[V_MAX_G])
+    braked_t = p[BRAKE_T] > 0.0
+    braked_g = p[BRAKE_G] > 0.0
+    # a braked carriage is not driven
+    torque = 0.0
+    if not braked_t:
+        torque = drive_torque(_interp(u, U_TROLLEY_TORQUE, t, dt_in), s[XD], p[V_MAX])
+    gantry_torque = 0.0
+    if not braked_g:
+        gantry_torque = drive_torque(_interp(u, U_GANTRY_TORQUE, t, dt_in), s[YD], p[V_MAX_G])
     l = s[L]
     l_d = _interp(u, U_HOIST_SPEED, t, dt_in)
     l_dd = _interp(u, U_HOIST_ACCEL, t, dt_in)
@@ -178,6 +224,7 @@ def evaluate(
     # wheel-rail contacts
     loads = np.empty(4)
     sum_n = 0.0
+    sum_braked = 0.0
     traction = 0.0
     per_wheel_drive = torque / (p[N_DRIVEN] * p[R_W]) if p[N_DRIVEN] > 0 else 0.0
     for i in range(4):
@@ -186,6 +233,8 @@ def evaluate(
         n = contact_load(-zi - p[SETTLE0 + i], -zi_d, p[K_W], p[C_W])
         loads[i] = n
         sum_n += n
+        if p[BRAKED0 + i] > 0.0:
+            sum_braked += n
         if p[DRIVEN0 + i] > 0.0:
             limit = p[ADH] * n
             traction += min(max(per_wheel_drive, -limit), limit)
@@ -206,29 +255,38 @@ def evaluate(
     g_traction = min(max(gantry_torque / p[R_G], -g_limit), g_limit)
     g_rolling = -p[CRR_G] * weight * math.tanh(s[YD] / p[V_EPS])
 
-    x_free = p[X_FREE] > 0.0
-    y_free = p[Y_FREE] > 0.0
-    x_dd, y_dd, th_dd, ph_dd, tension = swing_accelerations(
-        s[TH],
-        s[THD],
-        s[PH],
-        s[PHD],
-        l,
-        l_d,
-        l_dd,
-        m_p,
-        g,
-        f_px,
-        f_py,
-        0.0,
-        m_t,
-        m_t + p[M_G],
-        traction + rolling + f_tx,
-        g_traction + g_rolling + f_gy + f_ty,
-        x_free,
-        y_free,
-        variant,
+    f_buf_t, stroke_t = buffer_force(
+        s[X], s[XD], p[X_LO], p[X_HI], p[KB_T], p[CB_T], p[STROKE_T], p[KS_T], p[CS_T]
     )
+    f_buf_g, stroke_g = buffer_force(
+        s[Y], s[YD], p[Y_LO], p[Y_HI], p[KB_G], p[CB_G], p[STROKE_G], p[KS_G], p[CS_G]
+    )
+    fx = traction + rolling + f_tx + f_buf_t
+    fy = g_traction + g_rolling + f_gy + f_ty + f_buf_g
+
+    # brakes (the trolley's hold follows its braked wheels' loads), rail clamps, storm pin
+    hold_t = p[MU_HOLD_T] * sum_braked if braked_t else 0.0
+    slide_t = p[MU_SLIDE_T] * sum_braked if braked_t else 0.0
+    hold_g = p[HOLD_G] + max(s[PIN], 0.0) * p[PIN_F]
+    f_brake_t = 0.0
+    f_brake_g = 0.0
+    pin_rate = 0.0
+    if hold_t > 0.0 or hold_g > 0.0:
+        x0_dd, y0_dd, _, _, _ = swing_accelerations(
+            s[TH], s[THD], s[PH], s[PHD], l, l_d, l_dd, m_p, g,
+            f_px, f_py, 0.0, m_t, m_t + p[M_G], fx, fy, True, True, variant,
+        )  # fmt: skip
+        a11, a12, a22 = carriage_inertia(s[TH], s[PH], m_p, m_t, m_t + p[M_G], variant)
+        f_brake_t, f_brake_g, _, slip_g = brake_forces(
+            x0_dd, y0_dd, s[XD], s[YD], a11, a12, a22, hold_t, slide_t, hold_g, p[SLIDE_G]
+        )
+        if slip_g and s[PIN] > 0.0:
+            pin_rate = -1.0 / PIN_SHEAR_TIME  # the load has reached the pin's design force
+
+    x_dd, y_dd, th_dd, ph_dd, tension = swing_accelerations(
+        s[TH], s[THD], s[PH], s[PHD], l, l_d, l_dd, m_p, g,
+        f_px, f_py, 0.0, m_t, m_t + p[M_G], fx + f_brake_t, fy + f_brake_g, True, True, variant,
+    )  # fmt: skip
     ex, ey, ez = rope_direction(s[TH], s[PH], variant)
 
     # rail forces on the trolley body. They act at rail level while the inertia sits at the
@@ -236,13 +294,19 @@ def evaluate(
     # the rails the force follows from the trolley's Newton law (drive or brake); across
     # them from friction (Dahl, with structural damping on the elastic deflection only, as
     # in the LuGre model) and the flanges.
-    f_rx0 = m_t * x_dd - f_tx - tension * ex  # the rail force without the pitch inertia
+    # the rail force without the pitch inertia (the buffer pushes at its own height)
+    f_rx0 = m_t * x_dd - f_tx - f_buf_t - tension * ex
     slip_limit = p[MU_LAT] * sum_n
     d_flat = dahl_rate(s[FLAT], s[SD], p[K_LAT], slip_limit)
     friction = min(max(s[FLAT], -slip_limit), slip_limit) + p[C_LAT] * d_flat / p[K_LAT]
     f_ry = -friction + flange_force(s[S], s[SD], p[CLR], p[K_F], p[C_F])
 
-    q_p = p[XS_REL] * tension * ez - p[HS_REL] * tension * ex - p[HCP_REL] * f_tx
+    q_p = (
+        p[XS_REL] * tension * ez
+        - p[HS_REL] * tension * ex
+        - p[HCP_REL] * f_tx
+        - p[HB_REL] * f_buf_t
+    )
     q_r = p[HC] * f_ry + p[YS_REL] * tension * ez - p[HS_REL] * tension * ey - p[HCP_REL] * f_ty
     for i in range(4):
         q_p += p[WX0 + i] * loads[i]
@@ -271,6 +335,7 @@ def evaluate(
     # s is the rail-level point: the CoM moves by s - HC roll
     ds[SD] = (f_ry + f_ty + tension * ey) / m_t - y_dd + p[HC] * roll_dd
     ds[FLAT] = d_flat
+    ds[PIN] = pin_rate
 
     if with_channels:
         # seated reference: the body on all four wheels under the current vertical loads
@@ -305,3 +370,10 @@ def evaluate(
         ch[26] = s[PITCH]
         ch[27] = s[ROLL]
         ch[28] = x_dd
+        ch[29] = abs(f_buf_t)
+        ch[30] = stroke_t
+        ch[31] = abs(f_buf_g)
+        ch[32] = stroke_g
+        ch[33] = f_brake_t
+        ch[34] = f_brake_g
+        ch[35] = max(s[PIN], 0.0)

@@ -17,7 +17,7 @@ from cranesense.physics.integrators import RK4, ScipyReference
 from cranesense.physics.swing import SWING_VARIANTS
 from cranesense.physics.trolley import bilateral_compliance, static_wheel_loads, wheel_offsets
 from cranesense.physics.wind import gust_series, height_factor
-from cranesense.spec import WHEELS, CraneSpec, Scenario, load_crane
+from cranesense.spec import WHEELS, Buffer, CraneSpec, Scenario, check_fits, load_crane
 
 INPUT_STEP = 0.01
 """Sampling step of the input profiles and the gusty wind [s]; linear in between."""
@@ -67,7 +67,14 @@ def nominal_wheel_loads_for(crane: CraneSpec, hoisted_mass: float) -> dict[str, 
 
 
 def build(crane: CraneSpec, scenario: Scenario) -> Setup:
-    """Parameters, input table and initial state of one run."""
+    """Parameters, input table and initial state of one run.
+
+    Raises
+    ------
+    SpecError
+        Where the scenario asks what the crane cannot (see :func:`cranesense.spec.check_fits`).
+    """
+    check_fits(crane, scenario)
     tr, wh, ga, ho, ae = crane.trolley, crane.wheels, crane.gantry, crane.hoist, crane.aerodynamics
     g = crane.environment.gravity
     mp = payload_mass(crane, scenario)
@@ -105,8 +112,9 @@ def build(crane: CraneSpec, scenario: Scenario) -> Setup:
         if ae.height_factor
         else 1.0
     )
-    p[m.X_FREE] = 0.0 if scenario.trolley.brake else 1.0
-    p[m.Y_FREE] = 0.0 if scenario.gantry.brake else 1.0
+    p[m.BRAKE_T] = 1.0 if scenario.trolley.brake else 0.0
+    p[m.BRAKE_G] = 1.0 if scenario.gantry.brake else 0.0
+    _carriages(p, crane, scenario, mp)
     p[m.VARIANT] = SWING_VARIANTS[scenario.model.swing]
     p[m.L_MIN] = 0.5
     p[m.TORQUE_ARM] = ho.drum_radius / ho.reeving
@@ -118,6 +126,7 @@ def build(crane: CraneSpec, scenario: Scenario) -> Setup:
     p[m.WY0 : m.WY0 + 4] = y
     p[m.SETTLE0 : m.SETTLE0 + 4] = settlement
     p[m.DRIVEN0 : m.DRIVEN0 + 4] = [1.0 if w in tr.driven_wheels else 0.0 for w in WHEELS]
+    p[m.BRAKED0 : m.BRAKED0 + 4] = [1.0 if w in tr.brakes else 0.0 for w in WHEELS]
     p[m.KINV0 : m.KINV0 + 9] = bilateral_compliance(k, x, y).ravel()
 
     n_in = int(np.ceil(scenario.duration / INPUT_STEP)) + 2
@@ -144,6 +153,7 @@ def build(crane: CraneSpec, scenario: Scenario) -> Setup:
     s0[m.Y], s0[m.YD] = scenario.gantry.position0, scenario.gantry.speed0
     s0[m.TH], s0[m.THD], s0[m.PH], s0[m.PHD] = pl.theta0, pl.theta_rate0, pl.phi0, pl.phi_rate0
     s0[m.L] = pl.rope_length
+    s0[m.PIN] = 1.0 if p[m.PIN_F] > 0.0 else 0.0
     # start seated: static equilibrium under the weight and the hanging load
     hung = mp * g * np.cos(pl.theta0) * np.cos(pl.phi0)
     _, body = static_wheel_loads(
@@ -157,6 +167,75 @@ def build(crane: CraneSpec, scenario: Scenario) -> Setup:
     )
     s0[m.W], s0[m.PITCH], s0[m.ROLL] = body
     return Setup(p, u, s0, nominal_wheel_loads(crane, scenario))
+
+
+UNBOUNDED = 1.0e30
+"""Travel limit of a carriage without a travel range [m]."""
+STOP_DAMPING = 0.05
+"""Damping ratio of an end stop (steel on steel)."""
+
+
+def holding_forces(
+    crane: CraneSpec, scenario: Scenario, hoisted_mass: float
+) -> tuple[float, float]:
+    """The gantry's static hold and its sliding friction along its rails [N].
+
+    Braked wheels (``braked_fraction`` of the crane's weight times the adhesion, or the
+    kinetic friction when sliding, both times the rail's ``adhesion_factor``) and, where
+    engaged, the rail clamps. Clamp pads sliding lose hold in the ratio of kinetic to static
+    friction, as the wheels (assumed); the rail's wetness is not applied to the clamps'
+    serrated pads, which bite into the rail head.
+    """
+    ga = crane.gantry
+    factor = scenario.track.adhesion_factor
+    weight = (crane.trolley.mass + ga.mass + hoisted_mass) * crane.environment.gravity
+    hold = slide = 0.0
+    if scenario.gantry.brake:
+        hold += ga.adhesion * factor * ga.brakes * weight
+        slide += ga.kinetic_friction * factor * ga.brakes * weight
+    if scenario.gantry.rail_clamps:
+        clamps = ga.clamp_count * ga.clamp_force
+        hold += clamps
+        slide += clamps * (ga.kinetic_friction / ga.adhesion if ga.adhesion > 0 else 0.0)
+    return hold, slide
+
+
+def _carriages(p: np.ndarray, crane: CraneSpec, scenario: Scenario, hoisted_mass: float) -> None:
+    """Brakes, clamps, pin, travel ranges and buffers into the parameter row."""
+    tr, ga = crane.trolley, crane.gantry
+    factor = scenario.track.adhesion_factor
+    p[m.MU_HOLD_T] = tr.adhesion * factor
+    p[m.MU_SLIDE_T] = tr.kinetic_friction * factor
+    p[m.HOLD_G], p[m.SLIDE_G] = holding_forces(crane, scenario, hoisted_mass)
+    p[m.PIN_F] = ga.storm_pin_force if scenario.gantry.storm_pin else 0.0
+    p[m.HB_REL] = 0.0 if tr.buffer is None else tr.buffer.height - tr.cm_height
+    for travel, buf, mass, idx in (
+        (
+            tr.travel_range,
+            tr.buffer,
+            tr.mass,
+            (m.X_LO, m.X_HI, m.KB_T, m.CB_T, m.STROKE_T, m.KS_T, m.CS_T),
+        ),
+        (
+            ga.travel_range,
+            ga.buffer,
+            tr.mass + ga.mass,
+            (m.Y_LO, m.Y_HI, m.KB_G, m.CB_G, m.STROKE_G, m.KS_G, m.CS_G),
+        ),
+    ):
+        lo, hi, kb, cb, stroke, ks, cs = idx
+        p[lo], p[hi] = (-UNBOUNDED, UNBOUNDED) if travel is None else travel
+        if buf is None:  # straight onto the end stop
+            p[kb] = p[cb] = p[stroke] = 0.0
+            p[ks] = Buffer.model_fields["stop_stiffness"].default
+        else:
+            p[kb], p[cb], p[stroke], p[ks] = (
+                buf.stiffness,
+                buf.damping,
+                buf.stroke,
+                buf.stop_stiffness,
+            )
+        p[cs] = 2.0 * STOP_DAMPING * np.sqrt(p[ks] * mass)
 
 
 @dataclass

@@ -157,6 +157,18 @@ def swing_accelerations(
     return x_dd, y_dd, th_dd, ph_dd, tension
 
 
+@njit(cache=True, inline="always")
+def carriage_inertia(
+    th: float, ph: float, m: float, trolley_mass: float, lateral_mass: float, variant: int
+) -> tuple[float, float, float]:
+    """The carriages' coupled inertia ``a11, a12, a22`` of :func:`swing_accelerations` [kg]:
+    a force ``(Fx, Fy)`` on the carriages changes their accelerations by ``A^-1 (Fx, Fy)``."""
+    if variant == LINEAR:
+        return trolley_mass, 0.0, lateral_mass
+    ex, ey, _ = rope_direction(th, ph, variant)
+    return trolley_mass + m * ex * ex, m * ex * ey, lateral_mass + m * ey * ey
+
+
 @njit(cache=True)
 def load_velocity(
     x_d: float, y_d: float, th: float, th_d: float, ph: float, ph_d: float, l: float, l_d: float

@@ -51,7 +51,8 @@ class Reason:
     ----------
     criterion : str
         Stable id: ``wheel_load_warning``, ``wheel_load_alarm``, ``lift_off``,
-        ``lateral_offset``, ``vertical_lift`` or ``invalid_data``.
+        ``lateral_offset``, ``vertical_lift``, ``invalid_data``; the storm criteria
+        ``runaway``, ``brake_margin``, ``buffer_impact``, ``wind_limit``.
     wheel : str or None
         Wheel name for wheel criteria, else None.
     verdict : Verdict
@@ -93,7 +94,9 @@ class Assessment:
 
     State fields (``wheel_loads``, ``wheel_load_change``, ``lateral_offset``,
     ``vertical_lift``, ``time``) are those at the worst moment; the ``*_min`` and
-    ``*_max`` fields are taken over the whole run (ignoring non-finite samples).
+    ``*_max`` fields are taken over the whole run (ignoring non-finite samples). ``storm``
+    summarises the carriages and the wind where the storm criteria were applied
+    (:func:`cranesense.safety.storm_criteria.assess_operation`).
     """
 
     verdict: Verdict
@@ -108,6 +111,7 @@ class Assessment:
     wheel_load_change_max: dict[str, float]
     lateral_offset_max: float
     vertical_lift_max: float
+    storm: dict[str, Any] | None = None
 
     def to_json(self) -> dict[str, Any]:
         """JSON-ready dict (``json.dumps`` works on it; non-finite numbers become None)."""
@@ -126,7 +130,19 @@ class Assessment:
                 "lateral_offset": _num(self.lateral_offset),
                 "vertical_lift": _num(self.vertical_lift),
             },
+            **({} if self.storm is None else {"storm": _clean(self.storm)}),
         }
+
+
+def _clean(x: Any) -> Any:
+    """Non-finite numbers to None, through dicts and lists."""
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_clean(v) for v in x]
+    if isinstance(x, float):
+        return _num(x)
+    return x
 
 
 def _num(x: float | None) -> float | None:

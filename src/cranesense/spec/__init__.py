@@ -3,6 +3,7 @@
 from cranesense.spec.crane import (
     WHEELS,
     Aerodynamics,
+    Buffer,
     CraneSpec,
     Environment,
     Gantry,
@@ -12,6 +13,7 @@ from cranesense.spec.crane import (
     Trolley,
     WheelRail,
 )
+from cranesense.spec.fit import check_fits
 from cranesense.spec.loading import (
     SpecError,
     crane_presets,
@@ -36,6 +38,7 @@ from cranesense.spec.scenario import (
 __all__ = [
     "WHEELS",
     "Aerodynamics",
+    "Buffer",
     "CraneSpec",
     "Environment",
     "Gantry",
@@ -54,6 +57,7 @@ __all__ = [
     "TrolleySettings",
     "WheelRail",
     "WindSettings",
+    "check_fits",
     "crane_presets",
     "load_crane",
     "load_scenario",

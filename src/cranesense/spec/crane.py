@@ -12,7 +12,7 @@ import hashlib
 import json
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 WHEELS: tuple[str, ...] = ("FL", "FR", "RL", "RR")
 """Trolley wheel names: front (+x) / rear, left (+y) / right."""
@@ -24,6 +24,34 @@ def _q(unit: str, description: str, **bounds: float) -> Any:
 
 class _Group(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+TravelRange = tuple[float, float]
+"""``[min, max]`` of a carriage's position along its rails [m]."""
+
+
+def _check_range(travel: TravelRange | None) -> TravelRange | None:
+    if travel is not None and not travel[0] < travel[1]:
+        raise ValueError("min must be below max")
+    return travel
+
+
+class Buffer(_Group):
+    """An end buffer at each end of a carriage's travel: a spring-damper with a stroke.
+
+    The buffer's face sits at the end of the travel range. Beyond ``stroke`` the buffer is
+    solid and the carriage meets the end stop (``stop_stiffness``).
+    """
+
+    type: str = "cellular polyurethane"
+    stiffness: Annotated[float, _q("N/m", "buffer spring rate", gt=0)]
+    damping: Annotated[float, _q("N*s/m", "buffer damping coefficient", ge=0)]
+    stroke: Annotated[float, _q("m", "usable buffer stroke", gt=0)]
+    height: Annotated[float, _q("m", "buffer axis above the carriage's rail top", ge=0)]
+    rated_speed: Annotated[float, _q("m/s", "impact speed the buffer is rated for", gt=0)]
+    stop_stiffness: Annotated[
+        float, _q("N/m", "stiffness of the end stop behind a solid buffer", gt=0)
+    ] = 1.0e8
 
 
 class Trolley(_Group):
@@ -47,8 +75,18 @@ class Trolley(_Group):
     sheave_offset_x: Annotated[float, _q("m", "rope suspension point ahead of the centre")] = 0.0
     sheave_offset_y: Annotated[float, _q("m", "rope suspension point left of the centre")] = 0.0
     driven_wheels: tuple[Literal["FL", "FR", "RL", "RR"], ...] = ("RL", "RR")
+    braked_wheels: tuple[Literal["FL", "FR", "RL", "RR"], ...] | None = None
     max_speed: Annotated[float, _q("m/s", "rated travel speed the drive holds", gt=0)]
-    adhesion: Annotated[float, _q("1", "wheel-rail adhesion coefficient (traction limit)", ge=0)]
+    adhesion: Annotated[
+        float, _q("1", "wheel-rail adhesion coefficient: traction limit, static brake hold", ge=0)
+    ]
+    sliding_friction: Annotated[
+        float | None, _q("1", "kinetic friction of a braked wheel sliding on the rail", ge=0)
+    ] = None
+    travel_range: Annotated[
+        TravelRange | None, _q("m", "[min, max] position along the rails (None: unbounded)")
+    ] = None
+    buffer: Buffer | None = None
     rolling_resistance: Annotated[float, _q("1", "rolling resistance coefficient", ge=0)]
     lateral_friction: Annotated[float, _q("1", "lateral wheel-rail friction coefficient", ge=0)]
     lateral_creep_speed: Annotated[
@@ -59,7 +97,22 @@ class Trolley(_Group):
     def _check(self) -> Trolley:
         if len(set(self.driven_wheels)) != len(self.driven_wheels):
             raise ValueError(f"driven_wheels repeats a wheel: {list(self.driven_wheels)}")
+        braked = self.braked_wheels or ()
+        if len(set(braked)) != len(braked):
+            raise ValueError(f"braked_wheels repeats a wheel: {list(braked)}")
         return self
+
+    _travel = field_validator("travel_range")(classmethod(lambda cls, v: _check_range(v)))
+
+    @property
+    def brakes(self) -> tuple[str, ...]:
+        """The braked wheels (the driven ones where the file names none)."""
+        return self.driven_wheels if self.braked_wheels is None else self.braked_wheels
+
+    @property
+    def kinetic_friction(self) -> float:
+        """Sliding friction of a braked wheel (the adhesion where the file gives none)."""
+        return self.adhesion if self.sliding_friction is None else self.sliding_friction
 
 
 class WheelRail(_Group):
@@ -91,7 +144,37 @@ class Gantry(_Group):
     driven_fraction: Annotated[float, _q("1", "share of the weight on driven wheels", gt=0, le=1)]
     max_speed: Annotated[float, _q("m/s", "rated travel speed the drive holds", gt=0)]
     rolling_resistance: Annotated[float, _q("1", "rolling resistance coefficient", ge=0)]
+    windward_area_x: Annotated[
+        float, _q("m^2", "structure area facing a wind along x (across the rails)", ge=0)
+    ] = 0.0
     windward_area_y: Annotated[float, _q("m^2", "structure area facing a wind along y", ge=0)]
+    sliding_friction: Annotated[
+        float | None, _q("1", "kinetic friction of a braked wheel sliding on the rail", ge=0)
+    ] = None
+    braked_fraction: Annotated[
+        float | None, _q("1", "share of the wheels braked, the same at every corner", ge=0, le=1)
+    ] = None
+    clamp_count: Annotated[int, _q("1", "rail clamps", ge=0)] = 0
+    clamp_force: Annotated[float, _q("N", "holding force of one rail clamp", ge=0)] = 0.0
+    storm_pin_force: Annotated[
+        float, _q("N", "force at which the storm pin shears (0: no pin)", ge=0)
+    ] = 0.0
+    travel_range: Annotated[
+        TravelRange | None, _q("m", "[min, max] position along the rails (None: unbounded)")
+    ] = None
+    buffer: Buffer | None = None
+
+    _travel = field_validator("travel_range")(classmethod(lambda cls, v: _check_range(v)))
+
+    @property
+    def brakes(self) -> float:
+        """Share of the wheels braked (the driven share where the file gives none)."""
+        return self.driven_fraction if self.braked_fraction is None else self.braked_fraction
+
+    @property
+    def kinetic_friction(self) -> float:
+        """Sliding friction of a braked wheel (the adhesion where the file gives none)."""
+        return self.adhesion if self.sliding_friction is None else self.sliding_friction
 
 
 class Hoist(_Group):
@@ -131,9 +214,38 @@ class SafetyLimits(_Group):
     wheel_load_alarm: Annotated[float, _q("1", "wheel-load change that alarms", gt=0, le=1)]
     lateral_offset_limit: Annotated[float, _q("m", "largest lateral trolley offset", gt=0)]
     vertical_lift_tolerance: Annotated[float, _q("m", "largest vertical lift of the CoM", ge=0)]
+    runaway_overspeed: Annotated[
+        float, _q("1", "speed above the rated travel speed that is a runaway", gt=0)
+    ] = 0.10
+    moving_speed: Annotated[
+        float, _q("m/s", "carriage speed read as moving (a braked carriage must not)", gt=0)
+    ] = 0.02
+    brake_margin_warning: Annotated[
+        float, _q("1", "holding over wind force along the rails that warns", gt=1)
+    ] = 1.2
+    brake_margin_alarm: Annotated[
+        float, _q("1", "holding over wind force along the rails that is DANGER", gt=0)
+    ] = 1.0
+    gust_window: Annotated[
+        float, _q("s", "running mean that makes a gust of the measured wind (WMO: 3 s)", gt=0)
+    ] = 3.0
+    rail_gap_tolerance: Annotated[
+        float, _q("m", "accuracy of a rail-gap sensor; a gap beyond it is a lifted wheel", gt=0)
+    ] = 0.001
+    wheel_load_tolerance: Annotated[
+        float, _q("1", "accuracy of a wheel load cell, share of the nominal load", gt=0)
+    ] = 0.05
+    disagreement_cycles: Annotated[
+        int, _q("1", "verification cycles an estimate may disagree with a sensor", ge=1)
+    ] = 3
 
     @model_validator(mode="after")
     def _check(self) -> SafetyLimits:
+        if self.brake_margin_warning <= self.brake_margin_alarm:
+            raise ValueError(
+                f"brake_margin_warning ({self.brake_margin_warning}) must exceed "
+                f"brake_margin_alarm ({self.brake_margin_alarm})"
+            )
         if self.wheel_load_alarm <= self.wheel_load_warning:
             raise ValueError(
                 f"wheel_load_alarm ({self.wheel_load_alarm}) must exceed "

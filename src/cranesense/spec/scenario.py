@@ -108,6 +108,8 @@ class GantrySettings(_Section):
     torque: Profile = _profile_field()
     position0: float = 0.0
     speed0: float = 0.0
+    rail_clamps: bool = False
+    storm_pin: bool = False
 
 
 class HoistSettings(_Section):
@@ -124,6 +126,10 @@ class WindSettings(_Section):
 
 class TrackSettings(_Section):
     settlement: dict[Literal["FL", "FR", "RL", "RR"], float] = Field(default_factory=dict)
+    adhesion_factor: Annotated[
+        float,
+        Field(gt=0, le=1, description="rail state: multiplies adhesion and sliding friction"),
+    ] = 1.0
 
     @field_validator("settlement")
     @classmethod
