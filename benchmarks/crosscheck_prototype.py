@@ -6,7 +6,10 @@ wheel-load difference relative to its nominal load (outside impact transients), 
 offset and swing differences, for the prototype as built and for two variants that remove one
 piece of physics the reduced model lacks each (the gate's own rotational inertia, the rope's
 elasticity). Then the contact-impedance study: heave frequency and landing impact for several
-``impedance`` values against the reduced model's spring. Writes one figure per scenario
+``impedance`` values against the reduced model's spring. Then the carriage scenarios
+(:func:`cranesense.prototype.crosscheck.carriage_scenarios`): the trolley's end-buffer impact
+(peak force, stroke, impact speed) and the gantry's storm slide (slide onset, brake force
+before and after), with the closed forms. Writes one figure per scenario
 (wheel loads of both models, same axes) to ``docs/figures/crosscheck-<scenario>.png``.
 
 Run: ``python benchmarks/crosscheck_prototype.py [--figures docs/figures]``.
@@ -23,12 +26,20 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from cranesense.physics import model as rm
 from cranesense.physics.integrators import RK4
 from cranesense.physics.model import CHANNELS, W
 from cranesense.physics.simulation import INPUT_STEP, RunResult, build
 from cranesense.physics.simulation import simulate_batch as simulate_reduced
 from cranesense.prototype import PrototypeOptions, simulate_batch
-from cranesense.prototype.crosscheck import Agreement, agreement, crosscheck_scenarios
+from cranesense.prototype.crosscheck import (
+    Agreement,
+    agreement,
+    carriage_scenarios,
+    crosscheck_scenarios,
+    impact,
+    slide_onset,
+)
 from cranesense.prototype.model import PrototypeModel
 from cranesense.prototype.simulation import run_models
 from cranesense.spec import WHEELS, load_crane, load_scenario, parse_scenario
@@ -194,6 +205,67 @@ def flange_study() -> str:
     return "\n".join(lines)
 
 
+def _diff(a: float, b: float) -> str:
+    return f"{100 * (b - a) / a:+.1f}%"
+
+
+def carriage_study() -> str:
+    """Buffer impact and storm slide on both models, with the closed forms."""
+    crane = load_crane()
+    scenarios = carriage_scenarios()
+    reduced = simulate_reduced(scenarios, crane)
+    proto = simulate_batch(scenarios, crane)
+    runs = {sc.name: (r, p) for sc, r, p in zip(scenarios, reduced, proto, strict=True)}
+    lines = [
+        "| scenario | measure | reduced | prototype | difference | closed form |",
+        "| --- | --- | ---: | ---: | ---: | ---: |",
+    ]
+    r, p = runs["buffer-impact"]
+    a, b = impact(r), impact(p)
+    k, m = crane.trolley.buffer.stiffness, crane.trolley.mass
+    lines += [
+        f"| buffer-impact | impact speed | {a.speed:.3f} m/s | {b.speed:.3f} m/s "
+        f"| {_diff(a.speed, b.speed)} | - |",
+        f"| buffer-impact | contact time | {a.time:.2f} s | {b.time:.2f} s "
+        f"| {b.time - a.time:+.2f} s | - |",
+        f"| buffer-impact | buffer force peak | {a.force / 1e3:.1f} kN | {b.force / 1e3:.1f} kN "
+        f"| {_diff(a.force, b.force)} | {a.speed * np.sqrt(k * m) / 1e3:.1f} kN (spring) |",
+        f"| buffer-impact | stroke | {1e3 * a.stroke:.1f} mm | {1e3 * b.stroke:.1f} mm "
+        f"| {_diff(a.stroke, b.stroke)} | {1e3 * a.speed * np.sqrt(m / k):.1f} mm (spring) |",
+    ]
+    for w in ("FL", "RL"):
+        name = f"wheel_load_{w}"
+        lines.append(
+            f"| buffer-impact | {w} load range "
+            f"| {r[name].min() / 1e3:.1f}-{r[name].max() / 1e3:.1f} kN "
+            f"| {p[name].min() / 1e3:.1f}-{p[name].max() / 1e3:.1f} kN | - | - |"
+        )
+    r, p = runs["storm-slide"]
+    sc = next(s for s in scenarios if s.name == "storm-slide")
+    ga, tr = crane.gantry, crane.trolley
+    weight = (tr.mass + ga.mass + sc.payload.mass + crane.hoist.lifting_beam_mass) * 9.80665
+    hold = ga.adhesion * sc.track.adhesion_factor * ga.brakes * weight
+    params = build(crane, sc).params
+    ca = params[rm.CA_GY] + params[rm.CA_TY] + params[rm.CA_PY]
+    v_slide = np.sqrt(hold / (params[rm.HALF_RHO] * ca))
+    ta, tb = slide_onset(r), slide_onset(p)
+    wind = [float(np.interp(t, x.time, x["wind_speed"])) for x, t in ((r, ta), (p, tb))]
+    peak = [float(np.abs(x["brake_force_gantry"]).max()) for x in (r, p)]
+    late = [float(abs(x["brake_force_gantry"][-1])) for x in (r, p)]
+    lines += [
+        f"| storm-slide | slide onset (0.01 m/s) | {ta:.2f} s ({wind[0]:.1f} m/s) "
+        f"| {tb:.2f} s ({wind[1]:.1f} m/s) | {tb - ta:+.2f} s "
+        f"| {v_slide:.1f} m/s (let go) |",
+        f"| storm-slide | brake force, held | {peak[0] / 1e3:.1f} kN | {peak[1] / 1e3:.1f} kN "
+        f"| {_diff(peak[0], peak[1])} | {hold / 1e3:.1f} kN |",
+        f"| storm-slide | brake force, sliding | {late[0] / 1e3:.1f} kN | {late[1] / 1e3:.1f} kN "
+        f"| {_diff(late[0], late[1])} | {hold * ga.kinetic_friction / ga.adhesion / 1e3:.1f} kN |",
+        f"| storm-slide | gantry travel at the end | {r['gantry_y'][-1]:.3f} m "
+        f"| {p['gantry_y'][-1]:.3f} m | {_diff(r['gantry_y'][-1], p['gantry_y'][-1])} | - |",
+    ]
+    return "\n".join(lines)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--figures", type=Path, default=Path("docs/figures"))
@@ -215,6 +287,8 @@ def main() -> None:
     print(impedance_study())
     print("\nFlange impact: 29 deg sideways swing on frictionless rails.\n")
     print(flange_study())
+    print("\nCarriages: end-buffer impact and storm slide.\n")
+    print(carriage_study())
     args.figures.mkdir(parents=True, exist_ok=True)
     for r, p in zip(reduced, runs["prototype"], strict=True):
         path = args.figures / f"crosscheck-{r.scenario.name}.png"

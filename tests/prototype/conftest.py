@@ -43,8 +43,14 @@ def rms(x: np.ndarray) -> float:
 
 @pytest.fixture(scope="session")
 def still_air(crane: CraneSpec) -> CraneSpec:
-    """The preset in (almost) no air: the gate keeps its size, nothing damps the swing."""
-    return crane.with_values(aerodynamics={"air_density": 1e-9})
+    """The preset in (almost) no air: the gate keeps its size, nothing damps the swing; on
+    brakes that hold whatever the swing pulls (the closed forms hang it from a fixed point,
+    and a 60 deg swing pulls the trolley harder than its braked wheels' friction)."""
+    return crane.with_values(
+        aerodynamics={"air_density": 1e-9},
+        trolley={"adhesion": 10.0, "sliding_friction": 10.0},
+        gantry={"adhesion": 10.0, "sliding_friction": 10.0},
+    )
 
 
 @pytest.fixture(scope="session")

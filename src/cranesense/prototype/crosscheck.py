@@ -4,7 +4,9 @@ The agreement of two runs of one scenario is measured per channel as a root-mean
 difference over the common time grid: wheel loads relative to each wheel's nominal load, the
 lateral offset in metres, the swing angles in radians. Impact transients (a wheel leaving or
 meeting its rail in either run, and :data:`TRANSIENT_WINDOW` around it) are left out of the
-wheel-load figure and reported apart. SI units.
+wheel-load figure and reported apart. The carriage scenarios are measured by their events:
+the end buffer's force peak, its stroke and the impact speed (:func:`impact`), and the time a
+braked carriage starts to slide (:func:`slide_onset`). SI units.
 """
 
 from __future__ import annotations
@@ -22,9 +24,82 @@ TRANSIENT_WINDOW = 0.1
 """Time [s] either side of a wheel's contact change left out as an impact transient."""
 
 
+SLIDE_SPEED = 0.01
+"""A braked carriage faster than this has started to slide [m/s]."""
+
+
+def carriage_scenarios() -> list[Scenario]:
+    """The end-buffer impact and the storm slide.
+
+    ``buffer-impact``: the trolley from 5 m, driven at full torque to its rated speed into the
+    +6 m end buffer, the 20 t gate hoisted, no wind. ``storm-slide``: both carriages braked on
+    a wet rail (``adhesion_factor`` 0.55), no clamps or pin, the wind along the rails ramped
+    from 0 to 50 m/s in 12 s, past the 39 m/s at which the gantry's brakes let go.
+    """
+    hazard = load_scenario("paper-hazard")
+    return [
+        hazard.replace(
+            name="buffer-impact",
+            description="trolley driven at rated speed into its +6 m end buffer, 20 t gate",
+            duration=6.0,
+            trolley={"position0": 5.0, "torque": [[0.0, 0.0], [0.5, 9000.0], [6.0, 9000.0]]},
+            wind={"mean_speed": 0.0, "turbulence": "none"},
+        ),
+        hazard.replace(
+            name="storm-slide",
+            description="braked on a wet rail, wind along the rails ramped 0-50 m/s: it slides",
+            duration=12.0,
+            trolley={"brake": True, "torque": [[0.0, 0.0]]},
+            gantry={"brake": True},
+            track={"adhesion_factor": 0.55},
+            wind={
+                "mean_speed": [[0.0, 0.0], [12.0, 50.0]],
+                "direction": math.pi / 2.0,
+                "turbulence": "none",
+            },
+        ),
+    ]
+
+
+@dataclass(frozen=True)
+class Impact:
+    """A carriage's first impact on an end buffer: peak force [N], stroke [m], speed [m/s]
+    just before contact and contact time [s]; ``None`` where it never touches."""
+
+    force: float
+    stroke: float
+    speed: float
+    time: float
+
+
+def impact(run: RunResult, carriage: str = "trolley") -> Impact | None:
+    """The first buffer impact of ``carriage`` (``trolley`` or ``gantry``) in a run."""
+    force = run[f"buffer_force_{carriage}"]
+    touching = np.flatnonzero(force > 0.0)
+    if touching.size == 0:
+        return None
+    first = int(touching[0])
+    # the impact ends when the buffer lets go again
+    gaps = np.flatnonzero(force[first:] <= 0.0)
+    last = first + int(gaps[0]) if gaps.size else force.size
+    speed = run[f"{carriage}_speed"][max(first - 1, 0)]
+    return Impact(
+        force=float(force[first:last].max()),
+        stroke=float(run[f"buffer_stroke_{carriage}"][first:last].max()),
+        speed=float(abs(speed)),
+        time=float(run.time[first]),
+    )
+
+
+def slide_onset(run: RunResult, carriage: str = "gantry") -> float | None:
+    """Time [s] a braked carriage first passes :data:`SLIDE_SPEED`; ``None``: it holds."""
+    moving = np.flatnonzero(np.abs(run[f"{carriage}_speed"]) > SLIDE_SPEED)
+    return float(run.time[moving[0]]) if moving.size else None
+
+
 def crosscheck_scenarios() -> list[Scenario]:
     """The cross-check's scenarios: the built-in ``calm``, ``paper-hazard`` and
-    ``storm-gust`` and three more.
+    ``storm-gust`` and three more (the carriage scenarios are :func:`carriage_scenarios`).
 
     ``paper-hazard-settled``: the paper's case with the rear-right rail support 5 mm down
     (the paper's settlement). ``crosswind``: the trolley driven with the 20 t gate while the

@@ -2,7 +2,7 @@
 
 Bodies (SI units: m, kg, kg*m^2, N, rad): the gantry on a slide along ``y`` carries the girder
 rails; the trolley rides on it with six joints (travel ``x``, lateral slide ``y``, heave ``z``,
-yaw, pitch, roll: a free body whose travel a brake can lock); four running wheels, hinged, with
+yaw, pitch, roll: a free body whose travel a brake can hold); four running wheels, hinged, with
 sphere collision geoms, rolling without slip (an equality); the rope as a Cardan joint at the
 drum (swing angles ``theta`` about ``-y`` and ``phi`` about ``x``, the reduced model's own
 coordinates; a ball joint would let the load spin freely about the rope, which 4 falls of
@@ -21,9 +21,17 @@ holds on its rail by dry friction, a tendon on the wheel's lateral motion whose 
 says why the contacts themselves are frictionless): the reduced model's elastic-then-sliding
 lateral friction, wheel by wheel.
 
+Brakes are dry friction on the travel joints (``frictionloss`` of ``trolley_x`` and
+``gantry_y``, nearly hard), their limits set as the run goes from the braked wheels' loads
+(:mod:`cranesense.prototype.model`). End buffers are limits of fixed tendons: on the trolley the
+tendon is the travel of the point at the buffer's height (``x - h pitch``), so that its force
+pitches the trolley; a second tendon, limited a stroke further out, is the end stop behind the
+solid buffer. Limits push only, as a buffer does.
+
 Every contact is an explicit ``<pair>``: otherwise MuJoCo mixes the two geoms' solver
-parameters and takes the larger friction. The pairs' stiffness is calibrated after compiling;
-the values written here, and the drives' and winch's gains, are placeholders.
+parameters and takes the larger friction. The pairs' and the buffers' stiffness is calibrated
+after compiling; the values written here, and the drives' and winch's gains and the brakes'
+limits, are placeholders.
 """
 
 from __future__ import annotations
@@ -55,6 +63,13 @@ MIN_PAYLOAD_MASS = 1.0
 """Floor of the hoisted mass [kg]: a body on joints needs a mass."""
 MIN_SIZE = 0.05
 """Floor of a box dimension [m] where the spec gives no area (a point-like body)."""
+BRAKE_RELAXATION = 300.0
+"""Rate at which a held brake's creep dies out [1/s] (its friction row is nearly hard)."""
+STOP_DAMPING_RATIO = 0.05
+"""Damping of an end stop behind a solid buffer, fraction of critical for the carriage's mass
+(steel on steel; the spec gives the stop's stiffness only)."""
+UNLIMITED = 1.0e6
+"""Placeholder range of a tendon that is not limited [m]."""
 
 _FREE_JOINTS = (
     "trolley_x",
@@ -232,6 +247,11 @@ def generate_mjcf(
     default = _sub(root, "default")
     _sub(default, "geom", contype=0, conaffinity=0, rgba="0.6 0.6 0.65 1")
 
+    # dry friction of a brake: nearly hard below its limit (creep relaxes at BRAKE_RELAXATION)
+    brake = {
+        "solimpfriction": "0.9999 0.9999 0.001 0.5 2",
+        "solreffriction": _fmt([-1.0, -BRAKE_RELAXATION * 0.9999]),
+    }
     world = _sub(root, "worldbody")
     gantry = _sub(world, "body", name="gantry")
     _sub(
@@ -240,7 +260,9 @@ def generate_mjcf(
         name="gantry_y",
         type="slide",
         axis="0 1 0",
+        # rolling resistance and, braked, the brakes, clamps and storm pin: set per chunk
         frictionloss=ga.rolling_resistance * g * (ga.mass + tr.mass + pg.mass),
+        **brake,
     )
     _sub(gantry, "inertial", pos="0 0 0", mass=ga.mass, diaginertia=_fmt([ga.mass] * 3))
     half_gauge = tr.rail_gauge / 2.0
@@ -273,7 +295,8 @@ def generate_mjcf(
         ("1 0 0", "0 1 0", "0 0 1", "0 0 1", "0 -1 0", "1 0 0"),
         strict=True,
     ):
-        _sub(trolley, "joint", name=name, type=kind, axis=axis, pos="0 0 0")
+        extra = brake if name == "trolley_x" else {}
+        _sub(trolley, "joint", name=name, type=kind, axis=axis, pos="0 0 0", **extra)
     _sub(
         trolley, "inertial", pos=_fmt(frame.com), mass=frame.mass, fullinertia=_full(frame.inertia)
     )
@@ -405,6 +428,8 @@ def generate_mjcf(
         _sub(grip, "joint", joint="trolley_yaw", coef=wheels[i, 0])
         _sub(grip, "joint", joint=f"wheel_{w}_lateral", coef=1.0)
 
+    _buffers(tendon, crane, opt)
+
     equality = _sub(root, "equality")
     eq = {"solref": "0.004 1", "solimp": "0.95 0.99 0.001 0.5 2"}
     x0 = scenario.trolley.position0
@@ -419,24 +444,6 @@ def generate_mjcf(
             polycoef=_fmt([-x0 / tr.wheel_radius, 1.0 / tr.wheel_radius, 0, 0, 0]),
             **eq,
         )
-    _sub(
-        equality,
-        "joint",
-        name="trolley_brake",
-        joint1="trolley_x",
-        polycoef=_fmt([scenario.trolley.position0, 0, 0, 0, 0]),
-        active=str(scenario.trolley.brake).lower(),
-        **eq,
-    )
-    _sub(
-        equality,
-        "joint",
-        name="gantry_brake",
-        joint1="gantry_y",
-        polycoef=_fmt([scenario.gantry.position0, 0, 0, 0, 0]),
-        active=str(scenario.gantry.brake).lower(),
-        **eq,
-    )
 
     actuator = _sub(root, "actuator")
     for w in WHEELS:
@@ -494,8 +501,49 @@ def generate_mjcf(
     for site, kind in probes:
         _sub(sensor, kinds[kind], name=f"{site}_{kind}", objtype="site", objname=site)
     _sub(sensor, "jointvel", name="gantry_vel", joint="gantry_y")
+    _sub(sensor, "jointvel", name="trolley_vel", joint="trolley_x")
+    for carriage in ("trolley", "gantry"):
+        _sub(sensor, "tendonpos", name=f"{carriage}_buffer_pos", tendon=f"{carriage}_buffer")
+        for part in ("buffer", "stop"):
+            name = f"{carriage}_{part}"
+            _sub(sensor, "tendonlimitfrc", name=f"{name}_force", tendon=name)
     _sub(sensor, "actuatorfrc", name="winch_force", actuator="winch")
     for w in tr.driven_wheels:
         _sub(sensor, "actuatorfrc", name=f"drive_{w}_torque", actuator=f"drive_{w}")
     ET.indent(root)
     return ET.tostring(root, encoding="unicode")
+
+
+def _buffers(tendon: ET.Element, crane: CraneSpec, opt: PrototypeOptions) -> None:
+    """End buffers and end stops as limited fixed tendons, two per carriage.
+
+    ``<carriage>_buffer`` is limited at the travel range (the buffers' faces), ``<carriage>_stop``
+    a stroke further out. The trolley's tendons are the travel of the point at the buffer's
+    height, ``x - h pitch`` (pitch turns about ``-y``): their force acts there. Stiffness and
+    damping are placeholders, calibrated after compiling
+    (:meth:`~cranesense.prototype.model.PrototypeModel`); the stop's damping is
+    :data:`STOP_DAMPING_RATIO` of critical.
+    """
+    tr, ga = crane.trolley, crane.gantry
+    solimp = _fmt([opt.buffer_impedance, opt.buffer_impedance, 0.001, 0.5, 2.0])
+    for carriage, spec, joints in (
+        ("trolley", tr, (("trolley_x", 1.0), ("trolley_pitch", None))),
+        ("gantry", ga, (("gantry_y", 1.0),)),
+    ):
+        buf, travel = spec.buffer, spec.travel_range
+        stroke = 0.0 if buf is None else buf.stroke
+        height = 0.0 if buf is None else buf.height
+        for part, extra in (("buffer", 0.0), ("stop", stroke)):
+            limited = travel is not None and (part == "stop" or buf is not None)
+            lo, hi = (-UNLIMITED, UNLIMITED) if travel is None else travel
+            element = _sub(
+                tendon,
+                "fixed",
+                name=f"{carriage}_{part}",
+                limited=str(limited).lower(),
+                range=_fmt([lo - extra, hi + extra]),
+                solimplimit=solimp,
+                solreflimit="-1 -1",
+            )
+            for joint, coef in joints:
+                _sub(element, "joint", joint=joint, coef=-height if coef is None else coef)

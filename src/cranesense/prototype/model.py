@@ -25,6 +25,20 @@ traction clip), and each wheel's lateral friction is a dry-friction constraint o
 motion that saturates at ``mu_lat N``, behind the wheel's lateral spring: the reduced model's
 elastic-then-sliding lateral friction.
 
+Brakes. A braked carriage's travel joint has a dry friction (``dof_frictionloss``, a nearly
+hard friction row) whose limit is set at every chunk: on the trolley the static coefficient
+times the braked wheels' loads while it stands, falling to the kinetic one as it slides faster
+(:data:`STRIBECK_SPEED`; both times the rail's ``adhesion_factor``); on the gantry, whose
+weight on its rails is constant in this model, the brakes' share of the weight times the same
+coefficients, plus the rail clamps and, until it shears, the storm pin. A carriage stands
+while its speed at the chunk's start is below :data:`STANDING_SPEED`; the pin shears the
+first time the gantry is found moving with it engaged, which it can only do once the load has
+passed the pin's force. The brake force is the friction row's force, read back from MuJoCo at
+every output sample.
+
+End buffers are tendon limits (:mod:`cranesense.prototype.mjcf`), calibrated like the contacts:
+``S = k d R``, ``B = c d R`` with ``R`` MuJoCo's regulariser of the limit row.
+
 SI units: m, s, kg, N, N*m, rad.
 """
 
@@ -38,9 +52,9 @@ import numpy as np
 
 from cranesense.physics import model as rm
 from cranesense.physics.simulation import INPUT_STEP, Setup, build
-from cranesense.prototype.mjcf import generate_mjcf, payload_geometry
+from cranesense.prototype.mjcf import STOP_DAMPING_RATIO, generate_mjcf, payload_geometry
 from cranesense.prototype.options import PrototypeOptions
-from cranesense.spec import WHEELS, CraneSpec, Scenario
+from cranesense.spec import WHEELS, Buffer, CraneSpec, Scenario
 
 SPEED_BAND = 0.02
 """Overspeed, as a fraction of the rated speed, over which the inverter takes all torque back
@@ -50,8 +64,18 @@ FEEDBACK_STEPS = 20
 stepped in chunks of this many steps (:mod:`cranesense.prototype.simulation`)."""
 MAX_ROPE_OMEGA_DT = 0.5
 """Cap on the payload's bounce frequency times the step: the rope's stiffness is explicit."""
+STRIBECK_SPEED = 0.01
+"""Sliding speed over which a brake's friction falls from static to kinetic [m/s] (the
+Stribeck curve ``mu_k + (mu_s - mu_k) exp(-(v / v_s)^2)`` of the LuGre model, Canudas de Wit
+et al. 1995), taken at each chunk's start."""
+STANDING_SPEED = 1.0e-4
+"""A braked carriage slower than this at a chunk's start stands: its brakes hold with the static
+coefficient [m/s] (a held brake creeps at well under a micrometre per second)."""
 STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS.value
 CONTROL_SPEC = mujoco.mjtState.mjSTATE_CTRL.value | mujoco.mjtState.mjSTATE_XFRC_APPLIED.value
+TRAVEL_JOINTS = {"trolley": "trolley_x", "gantry": "gantry_y"}
+_FRICTION_DOF = mujoco.mjtConstraint.mjCNSTR_FRICTION_DOF.value
+_LIMIT_TENDON = mujoco.mjtConstraint.mjCNSTR_LIMIT_TENDON.value
 
 
 class CalibrationError(RuntimeError):
@@ -71,6 +95,8 @@ class Calibration:
     flange_damping: float
     wheel_R: np.ndarray
     flange_R: np.ndarray
+    buffer_R: dict[str, float]
+    """Regulariser of each limited buffer and stop tendon's limit row, by tendon name."""
 
 
 class PrototypeModel:
@@ -115,6 +141,9 @@ class PrototypeModel:
         self.gantry_drive = m.actuator("gantry_drive").id
         self.winch = m.actuator("winch").id
         self.grips = [m.tendon(f"grip_{w}").id for w in WHEELS]
+        self.travel_dof = {c: int(m.jnt_dofadr[m.joint(j).id]) for c, j in TRAVEL_JOINTS.items()}
+        # the gantry's rolling resistance as generated (its joint's friction when unbraked)
+        self._gantry_rolling = float(m.dof_frictionloss[self.travel_dof["gantry"]])
         self.body = {name: m.body(name).id for name in ("trolley", "payload", "gantry")}
         self.nstate = mujoco.mj_stateSize(m, STATE_SPEC)
         self.ncontrol = mujoco.mj_stateSize(m, CONTROL_SPEC)
@@ -125,6 +154,8 @@ class PrototypeModel:
         self._rope_k = self.rope_stiffness(scenario.payload.rope_length)
         self._inputs()
         self._step_tables()
+        self._scratch = mujoco.MjData(m)
+        self.reset_holds()
         self.state0 = self._seated_state()
         self.calibration = self._calibrate()
 
@@ -255,7 +286,51 @@ class PrototypeModel:
                     m.pair_solref[pair] = (-k_f * d * r_n, -c_f * d * r_n)
         if len(flange_r) != 8:
             raise CalibrationError(f"the flange probes touched {len(flange_r)} of 8 guides")
-        return Calibration(k_w, c_w, k_f, c_f, wheel_r, np.array(flange_r))
+        return Calibration(k_w, c_w, k_f, c_f, wheel_r, np.array(flange_r), self._buffers())
+
+    def buffer_settings(self) -> dict[str, tuple[float, float]]:
+        """Stiffness [N/m] and damping [N*s/m] of each limited buffer and stop tendon."""
+        tr, ga = self.crane.trolley, self.crane.gantry
+        out = {}
+        for carriage, spec, mass in (
+            ("trolley", tr, tr.mass),
+            ("gantry", ga, tr.mass + ga.mass),
+        ):
+            if spec.travel_range is None:
+                continue
+            buf = spec.buffer
+            k_stop = Buffer.model_fields["stop_stiffness"].default if buf is None else None
+            if buf is not None:
+                out[f"{carriage}_buffer"] = (buf.stiffness, buf.damping)
+                k_stop = buf.stop_stiffness
+            out[f"{carriage}_stop"] = (k_stop, 2.0 * STOP_DAMPING_RATIO * math.sqrt(k_stop * mass))
+        return out
+
+    def _buffers(self) -> dict[str, float]:
+        """Calibrate the buffer and stop limits, both carriages pushed past their stops."""
+        m, d = self.model, self.options.buffer_impedance
+        settings = self.buffer_settings()
+        if not settings:
+            return {}
+        data = mujoco.MjData(m)
+        mujoco.mj_setState(m, data, self.state0, STATE_SPEC)
+        for carriage, joint in TRAVEL_JOINTS.items():
+            spec = getattr(self.crane, carriage)
+            if spec.travel_range is not None:
+                stroke = 0.0 if spec.buffer is None else spec.buffer.stroke
+                data.qpos[self.qadr[joint]] = spec.travel_range[1] + stroke + 0.01
+        mujoco.mj_forward(m, data)
+        rows = data.efc_type[: data.nefc] == _LIMIT_TENDON
+        out = {}
+        for name, (k, c) in settings.items():
+            t = m.tendon(name).id
+            hit = np.flatnonzero(rows & (data.efc_id[: data.nefc] == t))
+            if hit.size != 1:
+                raise CalibrationError(f"the buffer probe did not engage {name!r}")
+            r = float(data.efc_R[hit[0]])
+            out[name] = r
+            m.tendon_solref_lim[t] = (-k * d * r, -c * d * r)
+        return out
 
     def static_stiffness(self) -> np.ndarray:
         """Static stiffness of each wheel contact as the model has it, ``S / (d R)`` [N/m]."""
@@ -270,9 +345,10 @@ class PrototypeModel:
     # ------------------------------------------------------------------ per chunk
 
     def set_chunk(self, t: float, loads: np.ndarray) -> None:
-        """Drive, friction and winch settings for the chunk of steps around time ``t``.
+        """Drive, friction, brake and winch settings for the chunk of steps around time ``t``.
 
-        ``loads`` are the wheel loads (FL, FR, RL, RR) [N] the chunk starts from. The inverter
+        ``loads`` are the wheel loads (FL, FR, RL, RR) [N] the chunk starts from; the brakes
+        hold as :meth:`update_holds` last found the carriages. The inverter
         of :func:`~cranesense.physics.model.drive_torque` is a speed servo with its torque
         limited to the command, ``clip(K (1.02 v_max - v), -|T|, |T|)`` with
         ``K = |T| / (0.02 v_max)``: each driven wheel's velocity actuator holds that with the
@@ -288,6 +364,7 @@ class PrototypeModel:
             limit = min(share, tr.adhesion * loads[WHEELS.index(w)] * tr.wheel_radius)
             m.actuator_forcerange[a] = (-limit, limit)
         m.tendon_frictionloss[self.grips] = tr.lateral_friction * loads
+        self._set_brakes(loads)
         force = abs(float(self.interp(self.gantry_table, t))) / p[rm.R_G]
         weight = (p[rm.M_T] + p[rm.M_P] + p[rm.M_G]) * p[rm.GRAV]
         a = self.gantry_drive
@@ -304,6 +381,91 @@ class PrototypeModel:
         m.actuator_biasprm[a, 2] = (
             -2.0 * self.options.rope_damping_ratio * math.sqrt(k * self.payload.mass)
         )
+
+    # ------------------------------------------------------------------ brakes
+
+    def reset_holds(self) -> None:
+        """A run's start: both carriages standing, the storm pin whole where it is engaged."""
+        self.pin_holds = self.scenario.gantry.storm_pin and self.crane.gantry.storm_pin_force > 0
+        self.sliding = {"trolley": False, "gantry": False}
+        self.speed = {"trolley": 0.0, "gantry": 0.0}
+        self._gantry_share = 1.0
+        self.holding = False
+
+    def update_holds(self, trolley_speed: float, gantry_speed: float) -> None:
+        """Which carriage slides, and whether the pin has sheared, at a chunk's start [m/s]."""
+        self.speed = {"trolley": abs(trolley_speed), "gantry": abs(gantry_speed)}
+        self.sliding = {c: v >= STANDING_SPEED for c, v in self.speed.items()}
+        if self.pin_holds and self.sliding["gantry"]:
+            self.pin_holds = False  # it moved: the load has passed the pin's force
+
+    def trolley_hold(self, loads: np.ndarray) -> float:
+        """The braked trolley's friction limit [N] under wheel loads ``loads`` (0: no brake)."""
+        sc, tr = self.scenario, self.crane.trolley
+        if not sc.trolley.brake:
+            return 0.0
+        mu = self._friction(tr.adhesion, tr.kinetic_friction, "trolley")
+        braked = sum(loads[WHEELS.index(w)] for w in tr.brakes)
+        return mu * sc.track.adhesion_factor * braked
+
+    def gantry_hold(self) -> float:
+        """The gantry's friction limit from brakes, clamps and pin [N] (0: nothing holds).
+
+        Its braked wheels carry ``braked_fraction`` of the whole crane's constant weight. Clamp
+        pads, serrated, bite through a wet rail (no ``adhesion_factor``) and, sliding, lose
+        hold as the wheels do, in the ratio of kinetic to static friction (assumed).
+        """
+        sc, ga, p = self.scenario, self.crane.gantry, self.setup.params
+        weight = (p[rm.M_T] + p[rm.M_P] + p[rm.M_G]) * p[rm.GRAV]
+        mu = self._friction(ga.adhesion, ga.kinetic_friction, "gantry")
+        hold = 0.0
+        if sc.gantry.brake:
+            hold += mu * sc.track.adhesion_factor * ga.brakes * weight
+        if sc.gantry.rail_clamps:
+            ratio = mu / ga.adhesion if ga.adhesion > 0 else 1.0
+            hold += ga.clamp_count * ga.clamp_force * ratio
+        if self.pin_holds:
+            hold += ga.storm_pin_force
+        return hold
+
+    def _friction(self, static: float, kinetic: float, carriage: str) -> float:
+        """A brake's friction coefficient: static standing, then down the Stribeck curve."""
+        if not self.sliding[carriage]:
+            return static
+        r = self.speed[carriage] / STRIBECK_SPEED
+        return kinetic + (static - kinetic) * math.exp(-r * r)
+
+    def _set_brakes(self, loads: np.ndarray) -> None:
+        m = self.model
+        m.dof_frictionloss[self.travel_dof["trolley"]] = self.trolley_hold(loads)
+        hold = self.gantry_hold()
+        # where something holds, the wheels' rolling resistance grows from nothing at rest as
+        # the trolley's does, tanh(v / v_eps); else it is the joint's plain dry friction
+        rolling = self._gantry_rolling
+        if hold > 0.0:
+            rolling *= math.tanh(self.speed["gantry"] / self.setup.params[rm.V_EPS])
+        m.dof_frictionloss[self.travel_dof["gantry"]] = hold + rolling
+        self._gantry_share = hold / (hold + rolling) if hold > 0.0 else 0.0
+        self.holding = self.scenario.trolley.brake or hold > 0.0
+
+    def brake_forces(self, state: np.ndarray, control: np.ndarray) -> tuple[float, float]:
+        """Brake forces on the trolley (along ``x``) and the gantry (along ``y``) [N], signed.
+
+        The travel joints' friction rows as MuJoCo solves them in ``state`` (a
+        ``mjSTATE_FULLPHYSICS`` row) under ``control`` (a ``CONTROL_SPEC`` row) with the
+        current chunk's limits; the gantry's less its rolling resistance's share.
+        """
+        if not self.holding:
+            return 0.0, 0.0
+        m, data = self.model, self._scratch
+        mujoco.mj_setState(m, data, state, STATE_SPEC)
+        mujoco.mj_setState(m, data, control, CONTROL_SPEC)
+        mujoco.mj_forward(m, data)
+        n = data.nefc
+        rows = data.efc_type[:n] == _FRICTION_DOF
+        ids, force = data.efc_id[:n], data.efc_force[:n]
+        f_t, f_g = (float(force[rows & (ids == self.travel_dof[c])].sum()) for c in TRAVEL_JOINTS)
+        return f_t, f_g * self._gantry_share
 
     def wheel_loads(self, sensors: np.ndarray) -> np.ndarray:
         """Vertical wheel loads (FL, FR, RL, RR) [N] in a sensor row."""

@@ -39,8 +39,13 @@ class PrototypeOptions:
     guide_radius
         Radius of the spheres on the trolley that stand in for the wheel flanges [m].
     rail_half_length
-        Half length of the girder rails [m]: longer than any run (no end buffers, as in the
-        reduced model).
+        Half length of the girder rails [m]: longer than any run (the travel range and its
+        end buffers are the spec's, and are tendon limits, not rail ends).
+    buffer_impedance
+        Constant impedance ``d`` of the end buffers' and end stops' limits. Their stiffness
+        and damping are calibrated to the spec for any ``d``; the mass ``1 / R`` the limit
+        adds in travel is ``d / (1 - d)`` of the carriage's, so small (1%: impact peaks
+        0.5% high).
     """
 
     timestep: float = 1.0e-3
@@ -51,12 +56,14 @@ class PrototypeOptions:
     point_payload: bool = False
     guide_radius: float = 0.03
     rail_half_length: float = 5000.0
+    buffer_impedance: float = 0.01
 
     def __post_init__(self) -> None:
         if not 0.0 < self.timestep <= 0.01:
             raise ValueError(f"timestep must be in (0, 0.01] s, got {self.timestep}")
-        if not 0.0 < self.impedance < 1.0:
-            raise ValueError(f"impedance must be in (0, 1), got {self.impedance}")
+        for name in ("impedance", "buffer_impedance"):
+            if not 0.0 < getattr(self, name) < 1.0:
+                raise ValueError(f"{name} must be in (0, 1), got {getattr(self, name)}")
         for name in ("wheel_mass", "rope_rigidity", "guide_radius", "rail_half_length"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")

@@ -5,8 +5,10 @@ the controls are open loop: the winch's rope length and the wind speed step by s
 input table, the drives' torque at the chunk's middle. What depends on the motion is fed back at
 chunk boundaries and held over the chunk: each body's velocity and centre of pressure for its
 wind force (the wind relative to the body; a body's speed changes by millimetres per second in
-20 ms), the wheel loads for the adhesion and friction limits. The drives' speed hold, a stiff
-loop, is fed back every step inside MuJoCo by the velocity servos.
+20 ms), the wheel loads for the adhesion, friction and brake limits, the carriages' speeds for
+whether a brake holds with its static or kinetic friction and whether the storm pin has sheared.
+The drives' speed hold, a stiff loop, is fed back every step inside MuJoCo by the velocity
+servos; the brakes' friction and the end buffers are constraints, solved every step.
 
 Sample ``k`` is the state before step ``k * steps_per_sample`` and the sensors MuJoCo computes in
 that step: the reduced model's time grid. Threads only share the work: a run's result does not
@@ -147,7 +149,10 @@ def _run_group(
     qpos = np.full((nb, n_max + 1, nq), np.nan)
     qvel = np.full((nb, n_max + 1, nv), np.nan)
     sens = np.full((nb, n_max + 1, ns), np.nan)
+    holds = np.full((nb, n_max + 1, 3), np.nan)  # brake forces (trolley, gantry), pin
     failed: list[float | None] = [None] * nb
+    for pm in models:
+        pm.reset_holds()
     state = np.stack([pm.state0 for pm in models])
     feedback = np.stack([pm.data_at(pm.state0).sensordata.copy() for pm in models])
     warmstart = np.zeros((nb, nv))
@@ -166,6 +171,8 @@ def _run_group(
         control = np.empty((len(active), length, first.ncontrol))
         for j, b in enumerate(active):
             pm = models[b]
+            at = pm.sensor
+            pm.update_holds(feedback[b][at["trolley_vel"]][0], feedback[b][at["gantry_vel"]][0])
             pm.set_chunk(t0 + 0.5 * (length - 1) * dt, pm.wheel_loads(feedback[b]))
             control[j] = pm.controls(first_step, length, feedback[b])
         out_state = np.empty((len(active), length, first.nstate))
@@ -193,12 +200,14 @@ def _run_group(
                 qpos[b, k] = before[1 : 1 + nq]
                 qvel[b, k] = before[1 + nq : 1 + nq + nv]
                 sens[b, k] = out_sens[j, i]
+                holds[b, k, :2] = models[b].brake_forces(before, control[j, i])
+                holds[b, k, 2] = float(models[b].pin_holds)
             last = out_state[j, -1]
             # MuJoCo resets a simulation whose accelerations blow up: time jumps back
             if not np.all(np.isfinite(last)) or abs(last[0] - t0 - length * dt) > 0.5 * dt:
                 failed[b] = t0
                 k = -(-first_step // every)  # the first sample of this chunk
-                qpos[b, k:] = qvel[b, k:] = sens[b, k:] = np.nan
+                qpos[b, k:] = qvel[b, k:] = sens[b, k:] = holds[b, k:] = np.nan
                 continue
             state[b] = last
             feedback[b] = out_sens[j, -1]
@@ -211,12 +220,18 @@ def _run_group(
     for b, pm in enumerate(models):
         n = counts[b] + 1
         times = np.arange(n) / rate
-        out.append((channels(pm, times, qpos[b, :n], qvel[b, :n], sens[b, :n]), failed[b]))
+        row = (qpos[b, :n], qvel[b, :n], sens[b, :n], holds[b, :n])
+        out.append((channels(pm, times, *row), failed[b]))
     return out
 
 
 def channels(
-    pm: PrototypeModel, times: np.ndarray, qpos: np.ndarray, qvel: np.ndarray, sens: np.ndarray
+    pm: PrototypeModel,
+    times: np.ndarray,
+    qpos: np.ndarray,
+    qvel: np.ndarray,
+    sens: np.ndarray,
+    holds: np.ndarray,
 ) -> dict[str, np.ndarray]:
     """The reduced model's output channels (:data:`CHANNELS`) from the prototype's samples.
 
@@ -228,7 +243,10 @@ def channels(
     pull), ``trolley_torque`` and ``gantry_torque`` (the inverter rule at the carriage's
     measured speed, before adhesion; the prototype's servos apply it within adhesion),
     ``hoist_speed`` (the winch's commanded speed), ``hoist_torque`` (tension times the drum
-    arm) and ``wind_speed`` (the input gust).
+    arm) and ``wind_speed`` (the input gust). The prototype's own carriage channels: buffer
+    force (the buffer's and the end stop's tendon-limit forces) and stroke (how far the point
+    at the buffer's height is past the travel range), brake forces (the travel joints' friction
+    rows, ``holds[:, :2]``) and the storm pin (``holds[:, 2]``).
     """
     p, tr, s = pm.setup.params, pm.crane.trolley, pm.sensor
     q, v = pm.qadr, pm.vadr
@@ -278,6 +296,23 @@ def channels(
     out["pitch"] = qpos[:, q["trolley_pitch"]]
     out["roll"] = qpos[:, q["trolley_roll"]]
     out["trolley_accel"] = sens[:, s["trolley_origin_acc"]][:, 0]
+    for carriage in ("trolley", "gantry"):
+        force = (
+            sens[:, s[f"{carriage}_buffer_force"]][:, 0]
+            + sens[:, s[f"{carriage}_stop_force"]][:, 0]
+        )
+        out[f"buffer_force_{carriage}"] = force
+        travel = getattr(pm.crane, carriage).travel_range
+        pos = sens[:, s[f"{carriage}_buffer_pos"]][:, 0]
+        if travel is None:
+            out[f"buffer_stroke_{carriage}"] = np.zeros_like(pos)
+        else:
+            out[f"buffer_stroke_{carriage}"] = np.maximum(
+                0.0, np.maximum(pos - travel[1], travel[0] - pos)
+            )
+    out["brake_force_trolley"] = holds[:, 0]
+    out["brake_force_gantry"] = holds[:, 1]
+    out["storm_pin"] = holds[:, 2]
     return {name: np.asarray(out[name], dtype=float) for name in CHANNELS}
 
 
