@@ -155,6 +155,7 @@ def test_bad_addresses_and_keys_are_one_line_errors(tmp_path):
         ["serve", "--model", "gaps", "--listen", "nowhere"],
         ["serve", "--model", "gaps", "--http", "127.0.0.1:99999"],
         ["serve", "--model", "gaps", "--key-file", str(short_key)],
+        ["serve", "--model", "gaps", "--adhesion-factor", "1.5"],
         ["emulate", "calm", "--to", "127.0.0.1:1", "--fault", "melt=1"],
         ["emulate", "calm", "--to", "127.0.0.1:1", "--speed", "warp"],
         ["serve", "--model", "gaps", "--fusion"],

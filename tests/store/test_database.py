@@ -171,3 +171,26 @@ def test_kill_minus_9_loses_nothing_counted_as_committed(tmp_path):
     with SQLiteStore(path, ("wind_speed",)) as store:
         on_disk = store.count("samples")
     assert on_disk >= last
+
+
+def test_a_database_from_before_the_storm_criteria_opens_and_takes_their_values(tmp_path):
+    from cranesense.stream import protocol as proto
+    from cranesense.stream.service import VERDICT_COLUMNS
+
+    old_columns = [c for c in VERDICT_COLUMNS if "brake_margin" not in c and "gust" not in c]
+    old_channels = [c.name for c in proto.CHANNELS if c.id < 21]
+    path = tmp_path / "before.db"
+    with SQLiteStore(path, old_channels, old_columns) as store:
+        store.add_verdicts([VerdictRow(1, 5.0, "SAFE", (), 0, {"wheel_load_FL": 1.0})])
+        store.flush()
+    channels = [c.name for c in proto.CHANNELS]
+    with SQLiteStore(path, channels, VERDICT_COLUMNS) as store:
+        values = {"brake_margin_trolley": float("inf"), "brake_margin_gantry": 0.8, "gust": 27.0}
+        store.add_verdicts([VerdictRow(1, 6.0, "DANGER", ("runaway", "wind_limit"), 0, values)])
+        store.add_samples([SampleRow(1, 0, 6.0, 6.0, {"trolley_brake": 1.0})])
+        store.flush()
+        old, new = store.verdicts(1)
+        assert old["wheel_load_FL"] == 1.0 and old["brake_margin_trolley"] is None
+        assert new["brake_margin_trolley"] == float("inf")  # unbounded, as judged
+        assert new["gust"] == 27.0 and "runaway" in new["criteria"]
+        assert store.samples(1)[0]["trolley_brake"] == 1.0

@@ -148,3 +148,50 @@ def test_documented_example_bytes():
     assert data.hex() == (
         "4352534e01010000030000001100000090200b164245060008000100000000004841ef5912a8"
     )
+
+
+def test_storm_channels_and_criteria_keep_their_bits():
+    ids = {n: p.CHANNEL_BY_NAME[n].id for n in ("trolley_brake", "gantry_brake", "rail_clamps")}
+    assert ids == {"trolley_brake": 21, "gantry_brake": 22, "rail_clamps": 23}
+    assert p.CHANNEL_BY_NAME["storm_pin"].id == 24
+    assert max(c.id for c in p.CHANNELS) < 32  # the 32-bit mask still holds them
+    assert p.CRITERIA[8:] == (
+        "runaway",
+        "brake_margin",
+        "buffer_impact",
+        "wind_limit",
+        "model_disagrees",
+    )
+    out = p.decode(p.encode_sample(sample(trolley_brake=1.0, storm_pin=0.0)))
+    assert out.values == {"trolley_brake": 1.0, "storm_pin": 0.0}
+    assert p.decode(p.encode_sample(sample(rail_clamps=2.0))).reason is p.Reason.OUT_OF_RANGE
+
+
+def test_unbounded_brake_margin_is_capped_on_the_wire_never_infinite():
+    msg = p.VerdictMessage(
+        crane_id=1,
+        sequence=1,
+        timestamp=2.0,
+        verdict=p.Verdict.DANGER,
+        criteria=("runaway", "brake_margin", "wind_limit"),
+        indicators={"brake_margin_trolley": math.inf, "brake_margin_gantry": 0.8, "gust": 27.5},
+    )
+    out = p.decode(p.encode_verdict(msg))
+    assert out.indicators["brake_margin_trolley"] == p.MARGIN_CAP == 99.0
+    assert out.indicators["brake_margin_gantry"] == pytest.approx(0.8)
+    assert out.indicators["gust"] == 27.5
+    assert set(out.criteria) == {"runaway", "brake_margin", "wind_limit"}
+    unknown = p.decode(p.encode_verdict(p.VerdictMessage(1, 2, 2.0, p.Verdict.SAFE)))
+    assert math.isnan(unknown.indicators["brake_margin_gantry"])  # NaN: not worked out
+
+
+def test_a_verdict_without_the_storm_values_still_decodes():
+    values = [1.0] * p.VERDICT_FIELDS_V1_0
+    payload = struct.pack("<BBHI", 1, 0, 3, 1 << 2) + struct.pack(f"<{len(values)}f", *values)
+    good = p.encode_verdict(p.VerdictMessage(1, 1, 2.0, p.Verdict.SAFE))
+    old = reframe(good[: p.HEADER_SIZE] + payload + good[-4:], length=len(payload))
+    out = p.decode(old)
+    assert isinstance(out, p.VerdictMessage) and out.criteria == ("lift_off",)
+    assert out.indicators["max_speed"] == 1.0 and math.isnan(out.indicators["gust"])
+    cut = reframe(good[: p.HEADER_SIZE] + payload[:-4] + good[-4:], length=len(payload) - 4)
+    assert p.decode(cut).reason is p.Reason.BAD_LENGTH

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import subprocess
 import time
@@ -113,6 +114,58 @@ def test_storm_gust_shows_danger_then_unknown(browser, tmp_path):
             "rgba(138, 143, 152, 1)",
             "rgb(138, 143, 152)",
         )  # grey, not the last state
+    finally:
+        if emulator is not None and emulator.poll() is None:
+            emulator.kill()
+        serve.terminate()
+        serve.wait(20)
+
+
+def test_paper_hazard_shows_a_runaway_card(browser, tmp_path):
+    udp, web = free_port(), free_port(__import__("socket").SOCK_STREAM)
+    serve = subprocess.Popen(
+        [
+            *CLI,
+            "serve",
+            "--model",
+            "gaps",
+            "--db",
+            str(tmp_path / "live.db"),
+            "--listen",
+            f"127.0.0.1:{udp}",
+            "--http",
+            f"127.0.0.1:{web}",
+            "--stale-periods",
+            "30",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    emulator = None
+    try:
+        base = f"http://127.0.0.1:{web}"
+        wait_http(base + "/health", serve)
+        browser.get(base + "/")
+        emulator = subprocess.Popen(
+            [*CLI, "emulate", "paper-hazard", "--to", f"127.0.0.1:{udp}", "--crane-id", "8"],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        wait_for(lambda: browser.find_elements("id", "card-8"), 60, "the crane's card")
+        # read the card in one script: it is redrawn ten times a second
+        carriage, text, verdict, storm = wait_for(
+            lambda: browser.execute_script(
+                "const c = document.getElementById('card-8'), r = c.querySelector('.runaway');"
+                "return r && [r.dataset.carriage, r.textContent, c.dataset.verdict,"
+                " c.querySelector('.storm').textContent]"
+            ),
+            30,
+            "a runaway card",
+        )
+        assert carriage == "trolley" and verdict == "DANGER"
+        assert re.search(r"RUNAWAY: trolley\s+at \+\d\.\d\d m/s", text), text
+        assert "brake margin: trolley" in storm and "gust" in storm and "vs limit" in storm
     finally:
         if emulator is not None and emulator.poll() is None:
             emulator.kill()

@@ -14,7 +14,7 @@ from cranesense.cli._net import parse_address, read_key
 from cranesense.cli.simulate import resolve_crane
 from cranesense.fusion.plant import Plant, plant_channels
 from cranesense.spec import load_scenario
-from cranesense.stream.emulator import Emulator, Faults
+from cranesense.stream.emulator import Emulator, Faults, state_channels
 
 PLANT = "plant"
 """``cranesense emulate plant``: the fusion plant's sensors instead of a scenario."""
@@ -106,7 +106,7 @@ def emulate(
         with user_errors():
             sc = load_scenario(scenario)
             spec = resolve_crane(sc, crane, scenario)
-            channels = plant_channels(sc, spec)
+            channels = state_channels(sc, plant_channels(sc, spec))
         emulator = Emulator(channels, rate, ids, key, faults, sc.seed)
         name = sc.name
     out = console()

@@ -94,6 +94,14 @@ def serve(
             "detection and retraining (needs a surrogate --model).",
         ),
     ] = False,
+    adhesion_factor: Annotated[
+        float,
+        typer.Option(
+            "--adhesion-factor",
+            help="Rail state for the brake margins, times the spec's adhesion: 1 dry "
+            "(default), about 0.55 wet; within (0, 1].",
+        ),
+    ] = 1.0,
     history: Annotated[
         Path | None,
         typer.Option(
@@ -104,6 +112,8 @@ def serve(
     ] = None,
 ) -> None:
     """Receive sensor datagrams, judge every crane, publish and store the verdicts."""
+    if not 0.0 < adhesion_factor <= 1.0:
+        fail(f"--adhesion-factor {adhesion_factor:g}: must be within (0, 1]")
     config = ServiceConfig(
         listen=parse_address(listen, "--listen"),
         http=parse_address(http, "--http"),
@@ -111,6 +121,7 @@ def serve(
         key=read_key(key_file),
         sample_rate=rate,
         stale_periods=stale_periods,
+        adhesion_factor=adhesion_factor,
     )
     if rate <= 0 or stale_periods <= 0:
         fail(f"--rate {rate} and --stale-periods {stale_periods} must be positive")

@@ -3,8 +3,9 @@
 Channels are resampled to the emulator's rate from the run's time base, all of them in every
 datagram; :meth:`Emulator.from_plant` plays the fusion plant instead: each sensor at its own
 rate with its noise and faults, a datagram per reading instant carrying the channels read then
-and the PLC's ``move_number``. Faults (all seeded):
-``drop`` (fraction of datagrams lost), ``duplicate``, ``reorder`` (swap with the next),
+and the PLC's ``move_number``. :func:`state_channels` adds a scenario's brake, clamp and pin
+states (``[trolley] brake``, ``[gantry] brake``, ``rail_clamps``, ``storm_pin``). Faults (all
+seeded): ``drop`` (fraction of datagrams lost), ``duplicate``, ``reorder`` (swap with the next),
 ``corrupt`` (flip one byte), ``nan`` (one channel NaN), ``stop-after`` (seconds, then silence).
 Times in s.
 """
@@ -19,7 +20,28 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from cranesense.fusion.plant import PlantRun
+from cranesense.spec import Scenario
 from cranesense.stream import protocol as proto
+
+
+def state_channels(scenario: Scenario, channels: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """``channels`` with the scenario's brake, clamp and pin states (1 applied, 0 released).
+
+    A ``storm_pin`` channel the run already has (the physics: 1 while an engaged pin holds,
+    0 once it has sheared) is kept.
+    """
+    n = np.asarray(channels["time"]).size
+    states = {
+        "trolley_brake": scenario.trolley.brake,
+        "gantry_brake": scenario.gantry.brake,
+        "rail_clamps": scenario.gantry.rail_clamps,
+        "storm_pin": scenario.gantry.storm_pin,
+    }
+    out = dict(channels)
+    for name, on in states.items():
+        if name not in out:
+            out[name] = np.full(n, 1.0 if on else 0.0)
+    return out
 
 
 @dataclass(frozen=True)

@@ -69,6 +69,11 @@ CHANNELS: tuple[Channel, ...] = (
     Channel(18, "trolley_x", "m", -1.0e4, 1.0e4),
     Channel(19, "gantry_y", "m", -1.0e5, 1.0e5),
     Channel(20, "move_number", "1", 0.0, 1.6e7),
+    # brake, clamp and pin states: 1 applied (engaged), 0 released
+    Channel(21, "trolley_brake", "1", 0.0, 1.0),
+    Channel(22, "gantry_brake", "1", 0.0, 1.0),
+    Channel(23, "rail_clamps", "1", 0.0, 1.0),
+    Channel(24, "storm_pin", "1", 0.0, 1.0),
 )
 CHANNEL_BY_NAME = {c.name: c for c in CHANNELS}
 
@@ -91,6 +96,11 @@ CRITERIA: tuple[str, ...] = (
     "invalid_data",
     "stale",
     "model_failed",
+    "runaway",
+    "brake_margin",
+    "buffer_impact",
+    "wind_limit",
+    "model_disagrees",
 )
 """Criteria that can fire, in bit order of the verdict's criteria mask."""
 
@@ -105,7 +115,17 @@ VERDICT_FIELDS: tuple[str, ...] = (
     "max_trolley_torque",
     "max_gantry_torque",
     "max_speed",
+    "brake_margin_trolley",
+    "brake_margin_gantry",
+    "gust",
 )
+"""Values of a verdict, in payload order. The brake margins are capped at
+:data:`MARGIN_CAP` (unbounded without wind); NaN where unknown."""
+VERDICT_FIELDS_V1_0 = 10
+"""Fields of the first version-1 verdicts (before the storm values): still decoded."""
+MARGIN_CAP = 99.0
+"""Largest brake margin a verdict datagram carries: an unbounded margin (no wind) reads so."""
+_CAPPED = frozenset({"brake_margin_trolley", "brake_margin_gantry"})
 _VERDICT_HEAD = struct.Struct("<BBHI")
 """verdict, advice flags, model version, criteria mask."""
 ADVICE_FLAGS: tuple[str, ...] = ("stop_recommended", "wind_pre_alarm", "wind_alarm")
@@ -215,6 +235,9 @@ def encode_verdict(msg: VerdictMessage, key: bytes | None = None) -> bytes:
     for name in msg.criteria:
         mask |= 1 << CRITERIA.index(name)
     values = [float(msg.indicators.get(name, math.nan)) for name in VERDICT_FIELDS]
+    for k, name in enumerate(VERDICT_FIELDS):
+        if name in _CAPPED and values[k] > MARGIN_CAP:
+            values[k] = MARGIN_CAP  # never infinity on the wire
     flags = sum(1 << ADVICE_FLAGS.index(name) for name in set(msg.flags))
     payload = _VERDICT_HEAD.pack(int(msg.verdict), flags, msg.model_version & 0xFFFF, mask)
     payload += struct.pack(f"<{len(values)}f", *values)
@@ -311,8 +334,10 @@ def _refuse_value(layout: _Layout, raw: tuple[float, ...]) -> Rejected:
 def _decode_verdict(
     payload: bytes, crane_id: int, seq: int, timestamp: float
 ) -> VerdictMessage | Rejected:
-    n = len(VERDICT_FIELDS)
-    if len(payload) != _VERDICT_HEAD.size + 4 * n:
+    n = (len(payload) - _VERDICT_HEAD.size) // 4
+    if n not in (len(VERDICT_FIELDS), VERDICT_FIELDS_V1_0) or len(payload) != (
+        _VERDICT_HEAD.size + 4 * n
+    ):
         return Rejected(Reason.BAD_LENGTH, f"verdict payload of {len(payload)} bytes")
     code, flag_bits, version, mask = _VERDICT_HEAD.unpack_from(payload)
     if code not in Verdict._value2member_map_:
@@ -323,7 +348,8 @@ def _decode_verdict(
         return Rejected(Reason.OUT_OF_RANGE, f"advice flags {flag_bits:#x}")
     values = struct.unpack_from(f"<{n}f", payload, _VERDICT_HEAD.size)
     criteria = tuple(name for i, name in enumerate(CRITERIA) if mask >> i & 1)
-    indicators = {name: v for name, v in zip(VERDICT_FIELDS, values, strict=True)}
+    indicators = dict.fromkeys(VERDICT_FIELDS, math.nan)
+    indicators.update(zip(VERDICT_FIELDS, values, strict=False))
     flags = tuple(name for i, name in enumerate(ADVICE_FLAGS) if flag_bits >> i & 1)
     return VerdictMessage(
         crane_id, seq, timestamp, Verdict(code), criteria, version, indicators, flags

@@ -8,7 +8,11 @@ after the last one began, so that the cranes due meanwhile share one model call 
 then follows the datagram by at most that interval plus the processing). When the loop was held
 up, a batch judges every step that came due meanwhile, in order, each on the values held at its
 own time. A crane with no valid sample for ``stale_periods`` sample periods is reported UNKNOWN,
-never SAFE, and so is one whose data or model failed. Times in s.
+never SAFE, and so is one whose data or model failed. Beside the Table 3 criteria on the model's
+estimate, each step judges the storm criteria on the values received
+(:class:`~cranesense.safety.storm_batch.StormJudge`: runaway, brake margins, the wind limit,
+buffer impacts, measured lift-off and model disagreement); the worst verdict wins, and the
+verdict is never SAFE while the advisor recommends stopping. Times in s.
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ import operator
 import socket
 import time
 from collections import Counter, deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -38,6 +42,7 @@ from cranesense.fusion.bank import Fused, FusionBank
 from cranesense.fusion.plant import Sample as FusionSample
 from cranesense.safety import Verdict
 from cranesense.safety.batch import assess_batch
+from cranesense.safety.storm_batch import StormJudge, StormResult
 from cranesense.spec import WHEELS, CraneSpec
 from cranesense.store.database import EventRow, SampleRow, SQLiteStore, VerdictRow
 from cranesense.stream import protocol as proto
@@ -58,8 +63,11 @@ class Advising(Protocol):
 
 
 NOMINAL_COLUMNS: tuple[str, ...] = tuple(f"nominal_wheel_load_{w}" for w in WHEELS)
-VERDICT_COLUMNS: tuple[str, ...] = (*proto.VERDICT_FIELDS, *NOMINAL_COLUMNS)
-"""Value columns of a stored verdict: its indicators, the data age and the nominal loads."""
+STORM_COLUMNS: tuple[str, ...] = ("gust_pre_alarm", "gust_alarm")
+"""The in-service gust limits a verdict was judged against [m/s] (stored, not sent)."""
+VERDICT_COLUMNS: tuple[str, ...] = (*proto.VERDICT_FIELDS, *STORM_COLUMNS, *NOMINAL_COLUMNS)
+"""Value columns of a stored verdict: its indicators, the data age, the storm values and the
+nominal loads (a brake margin without wind is stored as infinity)."""
 DRAIN = 128
 """Datagrams read per wake-up before a batch is judged: bounds the wait of the first one."""
 
@@ -90,6 +98,9 @@ class ServiceConfig:
         Shortest time between two model batches [s]. A model call costs about as much for
         one crane as for twenty, so under load the cranes that come due gather for up to
         this long and share one call; a crane alone is judged at once.
+    adhesion_factor
+        The rails' state for the brake margins: it multiplies the wheel-rail adhesion of the
+        crane spec (1 dry rail, the default; about 0.55 wet). Within (0, 1].
     """
 
     listen: Address = ("127.0.0.1", 47800)
@@ -101,6 +112,11 @@ class ServiceConfig:
     window: int = 64
     receive_buffer: int = 8 << 20
     batch_interval: float = 0.004
+    adhesion_factor: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.adhesion_factor <= 1.0:
+            raise ValueError(f"adhesion factor must be within (0, 1], got {self.adhesion_factor}")
 
     @property
     def stale_after(self) -> float:
@@ -118,6 +134,7 @@ class _Counts:
         self.accepted = 0
         self.rejected: Counter[str] = Counter()
         self.verdicts: Counter[str] = Counter()
+        self.criteria: Counter[str] = Counter()
         self.latency = [0] * (len(LATENCY_BUCKETS) + 1)  # the last: beyond every bound
         self.latency_sum = 0.0
 
@@ -143,6 +160,12 @@ class _CountsCollector(Collector):
         for v in Verdict:
             verdicts.add_metric([v.value], c.verdicts[v.value])
         yield verdicts
+        criteria = CounterMetricFamily(
+            "cranesense_criteria", "Verdicts in which a criterion fired", labels=["criterion"]
+        )
+        for name in proto.CRITERIA:
+            criteria.add_metric([name], c.criteria[name])
+        yield criteria
         cumulative = list(itertools.accumulate(c.latency))
         latency = HistogramMetricFamily(
             "cranesense_verdict_latency_seconds", "Receipt of a sample to its verdict"
@@ -198,6 +221,7 @@ class CraneService:
         self.sessions: dict[int, Session] = {}
         self.metrics = _Metrics()
         self._nominal = NominalLoads(crane)
+        self.storm = StormJudge(crane, self.config.adhesion_factor)
         self._due: dict[int, float] = {}
         self._scheduled = False
         self._last_batch = -math.inf
@@ -450,6 +474,21 @@ class CraneService:
         judged = assess_batch(
             loads, y[:, col["lateral_offset"]], y[:, col["vertical_lift"]], n0, self.crane.safety
         )
+        # the advice first: the verdict is never SAFE while the advisor says stop
+        advised = [self._advise(cid, self.sessions[cid]) for cid in ready]
+        self.storm.horizon = 1.0 / self.estimator.sample_rate
+        held = [steps[c][1] for c in ready]
+        if fused is not None:  # a sensor the loop finds dead or stuck is not judged on
+            held = [_without_broken(v, f.estimate.flags) for v, f in zip(held, fused, strict=True)]
+        storms = self.storm.judge(
+            ready,
+            [steps[c][0] for c in ready],
+            held,
+            loads,
+            masses,
+            n0,
+            [bool(a[0] and a[0].get("stop_recommended")) for a in advised],
+        )
         finite = np.isfinite(y).all(axis=1).tolist()
         outputs = self.estimator.outputs
         for i, (cid, row) in enumerate(zip(ready, y.tolist(), strict=True)):
@@ -462,8 +501,16 @@ class CraneService:
                 verdict, criteria, reasons = self._fusion_verdict(
                     cid, fused[i], verdict, criteria, list(reasons)
                 )
+            st = storms[i]
+            out.update(st.indicators)
+            if st.criteria:
+                verdict = max(verdict, st.verdict, key=operator.attrgetter("severity"))
+                criteria = tuple(dict.fromkeys((*criteria, *st.criteria)))
+                reasons = [*reasons, *st.messages]
             nominal, _, columns = nominals[i]
-            self._emit(cid, verdict, criteria, reasons, out, due[cid], nominal, columns)
+            self._emit(
+                cid, verdict, criteria, reasons, out, due[cid], nominal, columns, advised[i], st
+            )
 
     def _fusion_verdict(
         self,
@@ -519,13 +566,17 @@ class CraneService:
         received: float,
         nominal: dict[str, float] | None = None,
         nominal_columns: dict[str, float] | None = None,
+        advised: tuple[dict | None, dict[str, float], tuple[str, ...]] | None = None,
+        storm: StormResult | None = None,
     ) -> None:
         now = self.clock()
         wall = time.time()
         session = self.sessions[cid]
         age = max(0.0, now - session.received) if math.isfinite(session.received) else math.inf
         version = self._model_version(session)
-        advice, advised, flags = self._advise(cid, session)
+        advice, advised_values, flags = (
+            advised if advised is not None else self._advise(cid, session)
+        )
         session.verdict = {
             "crane_id": cid,
             "verdict": verdict.value,
@@ -539,13 +590,18 @@ class CraneService:
             "issued": wall,
             "advice": advice,
         }
+        if storm is not None:
+            session.verdict["storm"] = _storm_json(storm)
         if session.fusion is not None:
             session.verdict["fusion"] = session.fusion
-        self.metrics.counts.verdicts[verdict.value] += 1
+        counts = self.metrics.counts
+        counts.verdicts[verdict.value] += 1
+        for c in criteria:
+            counts.criteria[c] += 1
         if math.isfinite(received):
             self.metrics.counts.observe(now - received)
             self._latencies.append(now - received)
-        shown = {**indicators, **advised, "data_age": age}
+        shown = {**indicators, **advised_values, "data_age": age}
         values = {**shown, **nominal_columns} if nominal_columns else shown
         # stored with the batch (one queue hand-over for all its cranes)
         self._verdict_rows.append(
@@ -611,6 +667,7 @@ class CraneService:
                 if not session.stale and session.age(now) > limit:
                     session.stale = True
                     self.estimator.forget(cid)
+                    self.storm.forget(cid)
                     if self.advisor is not None:
                         self.advisor.forget(cid)
                         self._advice.pop(cid, None)
@@ -715,6 +772,28 @@ class CraneService:
 def _one(name: str) -> Callable[[dict[str, float]], tuple[float]]:
     """A one-channel ``itemgetter`` that still returns a tuple."""
     return lambda values: (values[name],)
+
+
+def _without_broken(values: dict[str, float], flags: Sequence[str]) -> dict[str, float]:
+    """The held values without the channels the fusion loop flags dead or stuck."""
+    broken = {fl.split(":")[0] for fl in flags if fl.endswith(("dead", "stuck"))}
+    return {k: v for k, v in values.items() if k not in broken} if broken else values
+
+
+def _storm_json(storm: StormResult) -> dict:
+    """The storm values of a verdict for HTTP: an unbounded brake margin becomes ``null``
+    (when the JSON is written); a value that could not be worked out is left out."""
+    ind = storm.indicators
+    out: dict = {
+        "runaway": [{"carriage": k, "speed": v} for k, v in storm.runaway],
+        "brake_margin": {
+            k: ind[f"brake_margin_{k}"] for k in ("trolley", "gantry") if f"brake_margin_{k}" in ind
+        },
+    }
+    if "gust" in ind:
+        out["gust"] = ind["gust"]
+        out["gust_limits"] = {"pre_alarm": ind["gust_pre_alarm"], "alarm": ind["gust_alarm"]}
+    return out
 
 
 def _advice_flags(advice: dict | None) -> tuple[str, ...]:
