@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pytest
+import tomli_w
 
 from cranesense.cli import runfile
 from cranesense.cli import simulate as simulate_cmd
@@ -95,14 +96,11 @@ def test_crane_option_is_used(runner, tmp_path, short_scenario):
 
 
 def _crane_toml(crane: CraneSpec, name: str) -> str:
-    lines = [f'name = "{name}"']
-    for group, values in crane.values().items():
-        if not isinstance(values, dict):
-            continue
-        lines.append(f"[{group}]")
-        for key, value in values.items():
-            lines.append(f"{key} = {json.dumps(value)}")
-    return "\n".join(lines) + "\n"
+    def present(d: dict) -> dict:  # TOML has no null: a missing key is the default
+        return {k: present(v) if isinstance(v, dict) else v for k, v in d.items() if v is not None}
+
+    groups = {g: v for g, v in crane.values().items() if isinstance(v, dict)}
+    return tomli_w.dumps({"name": name, **present(groups)})
 
 
 @pytest.mark.parametrize("duration", [30.0, 60.0])

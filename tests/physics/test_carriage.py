@@ -145,5 +145,5 @@ def test_bad_travel_and_rail_input_is_one_clear_line(crane):
     with pytest.raises(SpecError, match="rail_clamps = true, but crane"):
         simulate(still_scenario(gantry={"rail_clamps": True}), bare)
     for factor in (0.0, 1.5):
-        with pytest.raises(SpecError, match="track.adhesion_factor"):
+        with pytest.raises(SpecError, match=r"track\.adhesion_factor"):
             still_scenario(track={"adhesion_factor": factor})

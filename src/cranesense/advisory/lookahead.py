@@ -27,7 +27,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cranesense.physics.simulation import RunResult, nominal_wheel_loads_for, simulate_batch
+from cranesense.physics.simulation import (
+    RunResult,
+    nominal_wheel_loads_for,
+    on_open_rails,
+    simulate_batch,
+)
 from cranesense.physics.wind import height_factor
 from cranesense.spec import WHEELS, CraneSpec, SafetyLimits, parse_scenario
 
@@ -135,6 +140,9 @@ class LookAhead:
         if torque_levels < 2 or speed_levels < 1 or refine < 0:
             raise ValueError("need torque_levels >= 2, speed_levels >= 1, refine >= 0")
         self.crane = crane
+        # the advice is about wind and drive, wherever on its rails the crane stands: the
+        # candidates run on rails without ends (the verdict judges the end buffers)
+        self._open_rails = on_open_rails(crane)
         self.settings = crane.advisory
         self.seeds = tuple(range(self.settings.seeds)) if seeds is None else tuple(seeds)
         if not self.seeds:
@@ -274,7 +282,7 @@ class LookAhead:
     def _fractions(self, runs: list[tuple[object, dict]]) -> dict[object, float]:
         """Share of held realizations per key, the lower of the two directions."""
         scenarios = [parse_scenario(d, source="look-ahead") for _, d in runs]
-        results = simulate_batch(scenarios, self.crane, raise_on_failure=False)
+        results = simulate_batch(scenarios, self._open_rails, raise_on_failure=False)
         limits = self.crane.safety
         tally: dict[object, list[int]] = {}
         for (key, _), res in zip(runs, results, strict=True):

@@ -13,8 +13,10 @@ from rich.table import Table
 
 from cranesense.cli._common import console, fail, user_errors
 from cranesense.doe.envelope import liftoff_wind_speed, operating_envelope, wind_sweep
+from cranesense.physics.simulation import nominal_wheel_loads_for
 from cranesense.report.envelope_figure import envelope_figure, save_figure
-from cranesense.spec import load_crane
+from cranesense.safety import storm
+from cranesense.spec import WHEELS, CraneSpec, load_crane
 
 SWEEP_TOP = 150.0
 """Highest mean wind speed searched for lift-off [m/s]."""
@@ -50,6 +52,20 @@ def parse_mass(text: str, option: str = "--loads") -> float:
     if not (math.isfinite(value) and value >= 0):
         fail(f"{option} = {text!r}: a mass must be zero or positive")
     return value
+
+
+def trolley_sliding_wind(spec: CraneSpec, hoisted_gate: float, direction: float) -> float:
+    """Wind speed at which the wind along the girder overcomes what the trolley's drive can
+    brake, with ``hoisted_gate`` [kg] on the beam (``inf`` for a wind across the girder)."""
+    hoisted = hoisted_gate + spec.hoist.lifting_beam_mass
+    loads = nominal_wheel_loads_for(spec, hoisted)
+    hold = storm.trolley_hold(spec, [loads[w] for w in WHEELS], braked=False)
+    per_unit = abs(storm.wind_force_along(spec, "trolley", 1.0, direction, hoisted))
+    return math.sqrt(hold / per_unit) if per_unit > 1e-9 else math.inf
+
+
+def _finite(x: float) -> float | None:
+    return x if math.isfinite(x) else None
 
 
 def envelope(
@@ -99,6 +115,7 @@ def envelope(
                         onset[m, deg] = liftoff_wind_speed(spec, top, m, rad_k, SWEEP_TOP)
                         ratios = wind_sweep(spec, far, top, m, rad_k)
                         sweeps.append((f"{m / 1000:g} t, wind at {deg:g} deg", far, ratios))
+    sliding = [trolley_sliding_wind(spec, m, rad) for m in masses]
     fig = envelope_figure(
         env.wind_speeds,
         env.torques,
@@ -108,6 +125,7 @@ def envelope(
         f"{spec.name}: safe operating envelope, wind at {direction:g} deg "
         f"(sweeps at {torque_grid.max():,.0f} N*m)",
         sweeps=sweeps,
+        sliding=sliding,
     )
     save_figure(fig, out)
     if as_json:
@@ -116,6 +134,10 @@ def envelope(
             "liftoff_wind_speed": [
                 {"payload_mass": m, "direction_deg": d, "wind_speed": v}
                 for (m, d), v in onset.items()
+            ],
+            "sliding_wind_speed": [
+                {"payload_mass": m, "direction_deg": direction, "wind_speed": _finite(v)}
+                for m, v in zip(masses, sliding, strict=True)
             ],
             "figure": str(out),
         }
@@ -138,4 +160,12 @@ def envelope(
                 else f"no wheel lifts up to {SWEEP_TOP:g} m/s"
             )
             cons.print(f"  wind at {deg:g} deg, {top:,.0f} N*m: {where}", markup=False)
+        slide = sliding[k]
+        if math.isfinite(slide):
+            cons.print(
+                f"  wind at {direction:g} deg: the trolley slides along the girder from "
+                f"{slide:.1f} m/s (what its drive can brake, {spec.trolley.adhesion:g} x its "
+                "driven wheels' loads)",
+                markup=False,
+            )
     cons.print(f"wrote {out}", markup=False)

@@ -12,7 +12,7 @@ import typer
 from cranesense.cli._common import console, fail, user_errors
 from cranesense.cli.assess import assess_run_file
 from cranesense.cli.runfile import load_run
-from cranesense.report.html import FIGURES, paper_figures, render_report, write_report
+from cranesense.report.html import paper_figures, render_report, write_report
 from cranesense.safety import assess_frame
 from cranesense.spec import WHEELS, load_crane
 from cranesense.store.database import SQLiteStore, StoreError
@@ -79,6 +79,7 @@ def report(
             rf = load_run(run)
         a = assess_run_file(rf)
         channels, nominal, limits = rf.channels, rf.nominal_wheel_load, rf.crane.safety
+        crane_spec = rf.crane
         crane, scenario = rf.crane.model_dump(mode="json"), rf.scenario().model_dump(mode="json")
         title = f"cranesense report: {rf.scenario_name} on {rf.crane.name}"
     else:
@@ -88,19 +89,20 @@ def report(
             spec_obj = load_crane(spec)
         channels, nominal = stored_channels(db, crane_id, start, end)
         limits = spec_obj.safety
+        crane_spec = spec_obj
         try:
             a = assess_frame(channels, nominal, limits)
         except ValueError as exc:
             fail(f"--db {db}: cannot assess crane {crane_id}: {exc}")
         crane, scenario = spec_obj.model_dump(mode="json"), None
         title = f"cranesense report: crane {crane_id} from {db.name}"
-    figures = paper_figures(channels, nominal, limits)
+    figures = paper_figures(channels, nominal, limits, crane_spec)
     write_report(out, render_report(title, channels, a, limits, crane, scenario, figures))
     lines = [f"wrote {out} (verdict {a.verdict.value})"]
     if png is not None:
         png.mkdir(parents=True, exist_ok=True)
-        for key, _ in FIGURES:
-            (png / f"{key}.png").write_bytes(figures[key])
-        lines.append(f"wrote {len(FIGURES)} PNGs to {png}/")
+        for key, png_bytes in figures.items():
+            (png / f"{key}.png").write_bytes(png_bytes)
+        lines.append(f"wrote {len(figures)} PNGs to {png}/")
     for line in lines:
         console().print(line, markup=False)

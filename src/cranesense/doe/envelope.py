@@ -4,7 +4,10 @@ For each payload mass, mean wind speed and trolley wheel torque, a run like the 
 hazardous case (:func:`cranesense.scenario.ramp_scenario`: torque ramped up over 3 s from rest
 while the mean wind rises to its value) is
 simulated and the smallest wheel load over the run and the four wheels, as a fraction of its
-nominal load, is kept. 1 means unchanged, 0.8 is the paper's alarm limit, 0 is lift-off.
+nominal load, is kept. 1 means unchanged, 0.8 is the paper's alarm limit, 0 is lift-off. The
+runs are on rails without ends (:func:`~cranesense.physics.simulation.on_open_rails`): the
+envelope is about wind and torque, not where the carriage started; the wind at which the
+trolley slides along its girder is marked apart (``cranesense envelope``).
 SI units: m/s, N*m, kg, rad.
 """
 
@@ -15,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cranesense.physics.simulation import simulate_batch
+from cranesense.physics.simulation import on_open_rails, simulate_batch
 from cranesense.scenario import ramp_scenario
 from cranesense.spec import WHEELS, CraneSpec
 
@@ -69,7 +72,9 @@ def operating_envelope(
             for v in winds
             for t in torq
         ]
-        ratio[k] = min_wheel_load_ratio(simulate_batch(runs, crane)).reshape(winds.size, torq.size)
+        ratio[k] = min_wheel_load_ratio(simulate_batch(runs, on_open_rails(crane))).reshape(
+            winds.size, torq.size
+        )
         if progress is not None:
             progress((k + 1) / masses.size)
     return Envelope(winds, torq, masses, direction, ratio)
@@ -88,7 +93,7 @@ def wind_sweep(
         ramp_scenario(v, torque, payload_mass, direction, **scenario_options)  # type: ignore[arg-type]
         for v in wind_speeds
     ]
-    return min_wheel_load_ratio(simulate_batch(runs, crane))
+    return min_wheel_load_ratio(simulate_batch(runs, on_open_rails(crane)))
 
 
 def liftoff_wind_speed(

@@ -169,6 +169,16 @@ def build(crane: CraneSpec, scenario: Scenario) -> Setup:
     return Setup(p, u, s0, nominal_wheel_loads(crane, scenario))
 
 
+def on_open_rails(crane: CraneSpec) -> CraneSpec:
+    """The crane with rails without ends (no travel ranges, no buffers met).
+
+    For questions about wind and drive wherever on its rails the crane stands (the look-ahead,
+    the envelope): a run from mid-span would otherwise end at the buffers only because of
+    where it started.
+    """
+    return crane.with_values(trolley={"travel_range": None}, gantry={"travel_range": None})
+
+
 UNBOUNDED = 1.0e30
 """Travel limit of a carriage without a travel range [m]."""
 STOP_DAMPING = 0.05

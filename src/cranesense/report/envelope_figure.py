@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import tempfile
 from collections.abc import Sequence
@@ -25,13 +26,16 @@ def envelope_figure(
     title: str,
     sweeps: Sequence[tuple[str, np.ndarray, np.ndarray]] = (),
     point: tuple[float, float, int] | None = None,
+    sliding: Sequence[float] | None = None,
 ) -> Figure:
     """One panel per payload mass with iso-lines of ``ratio[load, wind, torque]``.
 
     Colours keep their meaning across cranes (green 1, red 0: lift-off); the warning and alarm
     limits are drawn where the grid reaches them. ``sweeps`` = (label, wind speeds, ratio)
     lines go on an extra panel that reaches as far as lift-off; ``point`` = (wind speed [m/s],
-    torque [N*m], panel index) marks a current state.
+    torque [N*m], panel index) marks a current state; ``sliding`` (one wind speed [m/s] per
+    payload mass) marks where the wind along the girder overcomes what the trolley's drive can
+    brake: beyond it the trolley is blown along the girder whatever the torque.
     """
     n = len(payload_masses) + (1 if sweeps else 0)
     fig = Figure(figsize=(4.8 * n, 4.4), layout="constrained")
@@ -57,6 +61,13 @@ def envelope_figure(
                 ax.contour(
                     wind_speeds, torques / 1e3, grid, levels=[value], colors=colour, linewidths=2.0
                 )
+        if sliding is not None and math.isfinite(sliding[k]) and sliding[k] <= wind_speeds.max():
+            ax.axvspan(sliding[k], wind_speeds.max(), color="#5a189a", alpha=0.15, lw=0)
+            ax.axvline(sliding[k], color="#5a189a", linestyle="--", linewidth=1.5)
+            ax.text(
+                sliding[k], torques.max() / 1e3, f" slides from {sliding[k]:.1f} m/s",
+                color="#5a189a", fontsize=8, va="top",
+            )  # fmt: skip
         ax.set_title(f"hoisted gate {mass / 1000:g} t: lowest ratio {lowest:.3f}", fontsize=10)
         ax.set_xlabel("mean wind speed [m/s]")
         ax.set_ylabel("trolley wheel torque [kN*m]")

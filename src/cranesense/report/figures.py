@@ -20,7 +20,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
-from cranesense.spec import SafetyLimits
+from cranesense.spec import CraneSpec, SafetyLimits
 
 PANEL_WHEELS: tuple[str, ...] = ("RR", "RL", "FR", "FL")
 """Wheels in panel order, as the paper's Figures 8-11."""
@@ -207,3 +207,54 @@ def _offset_panel(
         ncol=4,
         framealpha=0.8,
     )
+
+
+CARRIAGE_AXES: tuple[tuple[str, str, str], ...] = (
+    ("trolley", "trolley_speed", "trolley_x"),
+    ("gantry", "gantry_speed", "gantry_y"),
+)
+
+
+def carriage_figure(channels: Mapping[str, np.ndarray], crane: CraneSpec) -> Figure | None:
+    """Each carriage's speed against its rated speed and its position against its travel
+    range, with the end-buffer force; None where the run has no carriage channels.
+
+    Speed panels draw the rated speed and the runaway limit (``1 + runaway_overspeed`` times
+    it); position panels the travel range's ends and, on a twin axis, the buffer force [kN].
+    """
+    present = [c for c in CARRIAGE_AXES if c[1] in channels and c[2] in channels]
+    if not present or "time" not in channels:
+        return None
+    t = np.asarray(channels["time"], dtype=float)
+    fig = Figure(figsize=(10.0, 3.0 * len(present)), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(len(present), 2, squeeze=False)
+    over = 1.0 + crane.safety.runaway_overspeed
+    for row, (name, speed_key, pos_key) in zip(axes, present, strict=True):
+        spec = crane.trolley if name == "trolley" else crane.gantry
+        speed = np.asarray(channels[speed_key], dtype=float)
+        ax = row[0]
+        ax.plot(t, speed, color="#1f4e79", label=f"{name} speed")
+        for sign in (1.0, -1.0):
+            ax.axhline(sign * spec.max_speed, color="#b8860b", ls="--", lw=1)
+            ax.axhline(sign * over * spec.max_speed, color="#d1495b", ls="--", lw=1)
+        ax.set_ylabel(f"{name} speed [m/s]")
+        ax.set_title(
+            f"{name}: rated {spec.max_speed:g} m/s (gold), runaway beyond {over:g} x (red)",
+            fontsize=9,
+        )
+        ax = row[1]
+        ax.plot(t, np.asarray(channels[pos_key], dtype=float), color="#1f4e79", label="position")
+        if spec.travel_range is not None:
+            for end in spec.travel_range:
+                ax.axhline(end, color="black", lw=1.5)
+        ax.set_ylabel(f"{name} position [m]")
+        force = channels.get(f"buffer_force_{name}")
+        if force is not None:
+            twin = ax.twinx()
+            twin.plot(t, np.asarray(force, dtype=float) / 1e3, color="#d1495b", lw=1)
+            twin.set_ylabel("end-buffer force [kN]", color="#d1495b")
+        ax.set_title(f"{name}: position, travel range (black), buffer force (red)", fontsize=9)
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]")
+    return fig

@@ -22,9 +22,9 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from cranesense.report.figures import _offset_panel, _wheel_panel
+from cranesense.report.figures import _offset_panel, _wheel_panel, carriage_figure
 from cranesense.safety import Assessment
-from cranesense.spec import WHEELS, SafetyLimits
+from cranesense.spec import WHEELS, CraneSpec, SafetyLimits
 
 FIGURES: tuple[tuple[str, str], ...] = (
     ("figure-08-RR", "Figure 8: wind speed and the rear right wheel load"),
@@ -32,18 +32,31 @@ FIGURES: tuple[tuple[str, str], ...] = (
     ("figure-10-FR", "Figure 10: wind speed and the front right wheel load"),
     ("figure-11-FL", "Figure 11: wind speed and the front left wheel load"),
     ("figure-12-offsets", "Figure 12: lateral offset and vertical lift of the centre of mass"),
+    ("figure-carriages", "Carriages: speed against rated speed, position against travel range"),
 )
 _COLOURS = {"SAFE": "#2e8b57", "WARNING": "#e0a100", "DANGER": "#c0392b", "UNKNOWN": "#8a8f98"}
 
 
 def paper_figures(
-    channels: Mapping[str, np.ndarray], nominal: Mapping[str, float], limits: SafetyLimits
+    channels: Mapping[str, np.ndarray],
+    nominal: Mapping[str, float],
+    limits: SafetyLimits,
+    crane: CraneSpec | None = None,
 ) -> dict[str, bytes]:
-    """The five figures as PNG bytes, keyed as :data:`FIGURES`."""
+    """The figures as PNG bytes, keyed as :data:`FIGURES`: the paper's five, and with
+    ``crane`` the carriages' speeds and positions where the run has them."""
     t = np.asarray(channels["time"], dtype=float)
     wind = channels.get("wind_speed")
     out: dict[str, bytes] = {}
     for key, title in FIGURES:
+        if key == "figure-carriages":
+            carriages = None if crane is None else carriage_figure(channels, crane)
+            if carriages is not None:
+                carriages.suptitle(title, fontsize=10)
+                buf = io.BytesIO()
+                carriages.savefig(buf, format="png", dpi=100)
+                out[key] = buf.getvalue()
+            continue
         fig = Figure(figsize=(8.0, 3.2), layout="constrained")
         FigureCanvasAgg(fig)
         ax = fig.subplots()
@@ -133,7 +146,7 @@ def render_report(
     scenario: Mapping[str, Any] | None,
     figures: Mapping[str, bytes],
 ) -> str:
-    """The report as one HTML string (figures inlined as base64 PNG)."""
+    """The report as one HTML string (figures inlined as base64 PNG; those present)."""
     a = assessment
     colour = _COLOURS[a.verdict.value]
     rows = []
@@ -157,6 +170,7 @@ def render_report(
         f'src="data:image/png;base64,{base64.b64encode(figures[key]).decode()}">'
         f"<figcaption>{html.escape(caption)}</figcaption></figure>"
         for key, caption in FIGURES
+        if key in figures
     )
     provenance = crane.get("provenance", {})
     spec_rows = []

@@ -190,23 +190,26 @@ def _carriage(run: _Run, carriage: str, reasons: list[Reason]) -> dict[str, Any]
             )  # fmt: skip
     margin = _brake_margin(run, carriage, braked)
     if margin is not None:
-        i = int(np.argmin(margin))
-        m = float(margin[i])
+        m = float(margin.min())
         out["brake_margin_min"] = None if math.isinf(m) else m
-        verdict = None
-        if m < lim.brake_margin_alarm:
-            verdict, limit = Verdict.DANGER, lim.brake_margin_alarm
-        elif m < lim.brake_margin_warning:
-            verdict, limit = Verdict.WARNING, lim.brake_margin_warning
-        if verdict is not None:
+        for verdict, limit in (
+            (Verdict.DANGER, lim.brake_margin_alarm),
+            (Verdict.WARNING, lim.brake_margin_warning),
+        ):
+            below = margin < limit
+            if not below.any():
+                continue
+            # when it first fell below: the warning comes before anything moves
+            i = int(np.argmax(below))
             what = "its brakes" if braked else "its drive"
             reasons.append(
                 run.reason(
                     "brake_margin", verdict, m, limit, i,
-                    f"{carriage}: {what} can hold {m:.2f} x the wind along its rails "
-                    f"(limit {limit:g})",
+                    f"{carriage}: {what} can hold {margin[i]:.3f} x the wind along its rails "
+                    f"(limit {limit:g}; lowest {m:.2f})",
                 )
             )  # fmt: skip
+            break
     stroke = run.col(f"buffer_stroke_{carriage}")
     force = run.col(f"buffer_force_{carriage}")
     if stroke is not None and v is not None:

@@ -231,7 +231,7 @@ class SafetyLimits(_Group):
     ] = 3.0
     rail_gap_tolerance: Annotated[
         float, _q("m", "accuracy of a rail-gap sensor; a gap beyond it is a lifted wheel", gt=0)
-    ] = 0.001
+    ] = 0.002
     wheel_load_tolerance: Annotated[
         float, _q("1", "accuracy of a wheel load cell, share of the nominal load", gt=0)
     ] = 0.05
