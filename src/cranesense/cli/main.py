@@ -22,6 +22,7 @@ from cranesense.cli import (
     serve,
     simulate,
     train,
+    users,
 )
 from cranesense.cli import doe as doe_cli
 from cranesense.cli import fusion_eval as fusion_eval_cli
@@ -83,6 +84,7 @@ app.command("evaluate")(evaluate.evaluate)
 app.command("doe")(doe_cli.doe)
 app.command("doe-report")(doe_cli.doe_report)
 app.command("fusion-eval")(fusion_eval_cli.fusion_eval)
+app.add_typer(users.app, name="users")
 
 if __name__ == "__main__":  # pragma: no cover
     app()

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import asyncio
 import gc
+import ipaddress
+import logging
 import signal
+import socket
 from pathlib import Path
 from typing import Annotated
 
@@ -16,6 +19,7 @@ from cranesense.cli._net import parse_address, read_key
 from cranesense.fusion import Estimator
 from cranesense.fusion.bank import FusionBank
 from cranesense.fusion.gap_estimator import RailGapEstimator
+from cranesense.interfaces import VerdictSink
 from cranesense.spec import CraneSpec, load_crane
 from cranesense.store.database import SQLiteStore, StoreError
 from cranesense.stream import protocol as proto
@@ -102,16 +106,130 @@ def serve(
             help="With --fusion: the training dataset, mixed into retraining.",
         ),
     ] = None,
+    http_tokens: Annotated[
+        Path | None,
+        typer.Option(
+            "--http-tokens",
+            metavar="FILE",
+            help="Bearer tokens (one per line) the HTTP API and live page require.",
+        ),
+    ] = None,
+    tls_cert: Annotated[
+        Path | None, typer.Option("--tls-cert", metavar="PEM", help="HTTPS certificate chain.")
+    ] = None,
+    tls_key: Annotated[
+        Path | None, typer.Option("--tls-key", metavar="PEM", help="HTTPS private key.")
+    ] = None,
+    opcua: Annotated[
+        str | None,
+        typer.Option(
+            "--opcua", metavar="opc.tcp://HOST:PORT", help="Serve OPC UA (OPC 40020 Cranes)."
+        ),
+    ] = None,
+    opcua_users: Annotated[
+        Path | None,
+        typer.Option(
+            "--opcua-users", metavar="USERS", help="OPC UA users ('cranesense users add')."
+        ),
+    ] = None,
+    opcua_trust: Annotated[
+        Path | None,
+        typer.Option(
+            "--opcua-trust", metavar="DIR", help="Trusted OPC UA client certificates (DER/PEM)."
+        ),
+    ] = None,
+    opcua_cert: Annotated[
+        Path | None,
+        typer.Option("--opcua-cert", help="Server certificate (default: made in --data-dir)."),
+    ] = None,
+    opcua_key: Annotated[
+        Path | None, typer.Option("--opcua-key", help="Server private key (PEM).")
+    ] = None,
+    opcua_insecure: Annotated[
+        bool,
+        typer.Option("--opcua-insecure", help="Also a None endpoint (test benches only)."),
+    ] = False,
+    mqtt: Annotated[
+        str | None,
+        typer.Option(
+            "--mqtt", metavar="mqtt[s]://HOST:PORT", help="Sparkplug B edge node on a broker."
+        ),
+    ] = None,
+    mqtt_credentials: Annotated[
+        Path | None,
+        typer.Option("--mqtt-credentials", metavar="FILE", help="One line user:password."),
+    ] = None,
+    mqtt_group: Annotated[
+        str, typer.Option("--mqtt-group", help="Sparkplug group id.")
+    ] = "cranesense",
+    mqtt_node: Annotated[
+        str | None,
+        typer.Option("--mqtt-node", metavar="NAME", help="Sparkplug edge node id (default: host)."),
+    ] = None,
+    mqtt_ca: Annotated[
+        Path | None, typer.Option("--mqtt-ca", help="CA certificates for mqtts:// (PEM).")
+    ] = None,
+    mqtt_buffer: Annotated[
+        int, typer.Option("--mqtt-buffer", help="Changes kept while the broker is away.")
+    ] = 50_000,
+    publish_rate: Annotated[
+        float, typer.Option("--publish-rate", help="OPC UA and Sparkplug updates [Hz].")
+    ] = 10.0,
+    data_dir: Annotated[
+        Path,
+        typer.Option(
+            "--data-dir", help="Server certificate and key, Sparkplug bdSeq (made if missing)."
+        ),
+    ] = Path("cranesense-data"),
 ) -> None:
     """Receive sensor datagrams, judge every crane, publish and store the verdicts."""
+    http_address = parse_address(http, "--http")
     config = ServiceConfig(
         listen=parse_address(listen, "--listen"),
-        http=parse_address(http, "--http"),
+        http=http_address,
         verdict_to=parse_address(verdict_to, "--verdict-to") if verdict_to else None,
         key=read_key(key_file),
         sample_rate=rate,
         stale_periods=stale_periods,
+        http_ssl=_tls(tls_cert, tls_key),
     )
+    tokens = _tokens(http_tokens, http_address)
+    if publish_rate <= 0 or mqtt_buffer < 1:
+        fail(f"--publish-rate {publish_rate} and --mqtt-buffer {mqtt_buffer} must be positive")
+    sinks: list[VerdictSink] = []
+    if opcua is not None:
+        sinks.append(
+            _opcua(
+                opcua,
+                opcua_users,
+                opcua_trust,
+                opcua_cert,
+                opcua_key,
+                opcua_insecure,
+                data_dir,
+                publish_rate,
+            )
+        )
+    elif opcua_users or opcua_trust or opcua_insecure or opcua_cert or opcua_key:
+        fail(
+            "--opcua-users, --opcua-trust, --opcua-cert, --opcua-key and --opcua-insecure "
+            "need --opcua"
+        )
+    if mqtt is not None:
+        sinks.append(
+            _sparkplug(
+                mqtt,
+                mqtt_credentials,
+                mqtt_group,
+                mqtt_node,
+                mqtt_ca,
+                mqtt_buffer,
+                data_dir,
+                publish_rate,
+            )
+        )
+    elif mqtt_credentials or mqtt_node or mqtt_ca:
+        fail("--mqtt-credentials, --mqtt-node and --mqtt-ca need --mqtt")
     if rate <= 0 or stale_periods <= 0:
         fail(f"--rate {rate} and --stale-periods {stale_periods} must be positive")
     with user_errors():
@@ -127,9 +245,95 @@ def serve(
     except StoreError as exc:
         fail(str(exc))
     try:
-        asyncio.run(_run(estimator, spec, store, config, advisor))
+        asyncio.run(_run(estimator, spec, store, config, advisor, sinks, tokens))
     finally:
         store.close()
+
+
+def _tls(cert: Path | None, key: Path | None):
+    """The HTTPS context of ``--tls-cert`` and ``--tls-key``, or None."""
+    if cert is None and key is None:
+        return None
+    if cert is None or key is None:
+        fail("--tls-cert and --tls-key go together")
+    from cranesense.interfaces.http_auth import TokenError, tls_context
+
+    try:
+        return tls_context(cert, key)
+    except TokenError as exc:
+        fail(str(exc))
+
+
+def _tokens(path: Path | None, http: tuple[str, int]) -> frozenset[bytes] | None:
+    """``--http-tokens``; without them the API may only listen on loopback."""
+    from cranesense.interfaces.http_auth import TokenError, load_tokens
+
+    if path is None:
+        host = http[0]
+        if host != "localhost" and not ipaddress.ip_address(host).is_loopback:
+            fail(
+                f"--http {host}:{http[1]} is reachable from the network: give --http-tokens "
+                "FILE (or listen on 127.0.0.1)"
+            )
+        return None
+    try:
+        return load_tokens(path)
+    except TokenError as exc:
+        fail(str(exc))
+
+
+def _opcua(url, users, trust, cert, key, insecure, data_dir, rate) -> VerdictSink:
+    from cranesense.interfaces.opcua import OpcUaConfig, OpcUaServer, parse_url
+    from cranesense.interfaces.users import Users, UsersError
+
+    try:
+        parse_url(url)
+    except ValueError as exc:
+        fail(f"--opcua {exc}")
+    if users is None:
+        fail(
+            "--opcua needs --opcua-users USERS (make one with 'cranesense users add NAME "
+            "--file USERS')"
+        )
+    if trust is None or not trust.is_dir():
+        fail(
+            f"--opcua needs --opcua-trust DIR, a folder of trusted client certificates "
+            f"({trust} is not a folder)"
+            if trust
+            else "--opcua needs --opcua-trust DIR, a "
+            "folder of trusted client certificates (DER or PEM)"
+        )
+    if (cert is None) != (key is None):
+        fail("--opcua-cert and --opcua-key go together")
+    try:
+        known = Users.load(users)
+    except UsersError as exc:
+        fail(f"--opcua-users {exc}")
+    if not known.hashes:
+        fail(f"--opcua-users {users}: no user in the file")
+    return OpcUaServer(OpcUaConfig(url, known, trust, data_dir / "pki", cert, key, insecure, rate))
+
+
+def _sparkplug(url, credentials, group, node, ca, buffer, data_dir, rate) -> VerdictSink:
+    from cranesense.interfaces.sparkplug import (
+        SparkplugConfig,
+        SparkplugNode,
+        read_credentials,
+    )
+
+    user = password = None
+    if credentials is not None:
+        try:
+            user, password = read_credentials(credentials)
+        except (OSError, ValueError, IndexError) as exc:
+            fail(f"--mqtt-credentials {credentials}: {getattr(exc, 'strerror', None) or exc}")
+    node = node or socket.gethostname()
+    try:
+        return SparkplugNode(
+            SparkplugConfig(url, user, password, group, node, data_dir, ca, rate, buffer)
+        )
+    except ValueError as exc:
+        fail(f"--mqtt {exc}" if "mqtt" in str(exc) else str(exc))
 
 
 async def _run(
@@ -138,11 +342,28 @@ async def _run(
     store: SQLiteStore,
     config: ServiceConfig,
     advisor: Advisor | None,
+    sinks: list[VerdictSink] = (),
+    tokens: frozenset[bytes] | None = None,
 ) -> None:
+    from cranesense.interfaces.opcua import OpcUaError
+
+    logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s: %(message)s")
     service = CraneService(estimator, crane, store, config, advisor=advisor)
+    if tokens is not None:
+        from cranesense.interfaces.http_auth import protect
+
+        service.add_routes(lambda app: protect(app, tokens))
     service.add_routes(lambda app: live.mount(app, service.snapshot, store))
+    for sink in sinks:
+        service.add_sink(sink)
+    if sinks:
+        from cranesense.interfaces import collector
+
+        service.metrics.registry.register(collector(sinks))
     try:
         await service.start()
+    except OpcUaError as exc:
+        fail(str(exc))
     except OSError as exc:
         fail(
             f"cannot listen on {config.listen[0]}:{config.listen[1]} or "
@@ -150,11 +371,18 @@ async def _run(
         )
     out = console()
     host, port = service.listen_address
+    scheme = "https" if config.http_ssl is not None else "http"
     web = (
-        f", HTTP on http://{service.http_address[0]}:{service.http_address[1]}"
+        f", HTTP on {scheme}://{service.http_address[0]}:{service.http_address[1]}"
         if (service.http_address)
         else ""
     )
+    for sink in sinks:
+        url = getattr(sink, "url", None)
+        if url:
+            web += f", OPC UA on {url}"
+        elif hasattr(sink, "topic"):
+            web += f", Sparkplug B to {sink.config.url} as {sink.topic('NBIRTH')}"
     fused = ", data-model fusion" if service.fusing else ""
     # the libraries and the model are loaded for good: out of the collector's sight, a full
     # collection no longer walks torch's heap (a pause of 0.2 s, every few seconds at load)

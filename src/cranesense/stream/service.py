@@ -36,6 +36,7 @@ from prometheus_client.registry import Collector
 from cranesense.fusion import Estimator, NominalLoads
 from cranesense.fusion.bank import Fused, FusionBank
 from cranesense.fusion.plant import Sample as FusionSample
+from cranesense.interfaces import VerdictSink
 from cranesense.safety import Verdict
 from cranesense.safety.batch import assess_batch
 from cranesense.spec import WHEELS, CraneSpec
@@ -90,6 +91,8 @@ class ServiceConfig:
         Shortest time between two model batches [s]. A model call costs about as much for
         one crane as for twenty, so under load the cranes that come due gather for up to
         this long and share one call; a crane alone is judged at once.
+    http_ssl
+        TLS context of the HTTP API (an ``ssl.SSLContext``), or None for plain HTTP.
     """
 
     listen: Address = ("127.0.0.1", 47800)
@@ -101,6 +104,7 @@ class ServiceConfig:
     window: int = 64
     receive_buffer: int = 8 << 20
     batch_interval: float = 0.004
+    http_ssl: object | None = None
 
     @property
     def stale_after(self) -> float:
@@ -211,6 +215,7 @@ class CraneService:
         self._verdict_seq = 0
         self._latencies: deque[float] = deque(maxlen=100_000)
         self._route_hooks: list[Callable[[web.Application], None]] = []
+        self._sinks: list[VerdictSink] = []
         self._started = 0.0
         self.listen_address: Address | None = None
         self.http_address: Address | None = None
@@ -241,9 +246,11 @@ class CraneService:
         if self.config.http is not None:
             self._http = web.AppRunner(self._app(), access_log=None, shutdown_timeout=2.0)
             await self._http.setup()
-            site = web.TCPSite(self._http, *self.config.http)
+            site = web.TCPSite(self._http, *self.config.http, ssl_context=self.config.http_ssl)
             await site.start()
             self.http_address = site._server.sockets[0].getsockname()[:2]  # type: ignore[union-attr]
+        for sink in self._sinks:
+            await sink.start()
         self._watch = asyncio.create_task(self._watch_stale())
         self.store.add_event(
             EventRow(time.time(), None, "start", {"model": self.estimator.version})
@@ -261,6 +268,8 @@ class CraneService:
             self._batch.cancel()
         if self._due:
             self._process()
+        for sink in self._sinks:
+            await sink.stop()
         if self._http is not None:
             await self._http.cleanup()
         if self._out is not None:
@@ -541,6 +550,8 @@ class CraneService:
         }
         if session.fusion is not None:
             session.verdict["fusion"] = session.fusion
+        for sink in self._sinks:
+            sink.offer(cid, session.verdict)  # notes it; the sink publishes at its own rate
         self.metrics.counts.verdicts[verdict.value] += 1
         if math.isfinite(received):
             self.metrics.counts.observe(now - received)
@@ -627,6 +638,11 @@ class CraneService:
             self._store_verdicts()
 
     # -- HTTP -----------------------------------------------------------------------------
+
+    def add_sink(self, sink: VerdictSink) -> None:
+        """Hand every verdict to a publisher (OPC UA, Sparkplug); started and stopped with
+        the service."""
+        self._sinks.append(sink)
 
     def add_routes(self, hook: Callable[[web.Application], None]) -> None:
         """Let another part (the live page) add its routes to the HTTP app before start."""

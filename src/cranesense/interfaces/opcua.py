@@ -1,0 +1,440 @@
+"""The OPC UA server: every crane on the OPC 40020 Cranes & Hoists model, with its verdict.
+
+The official NodeSets (DI, Machinery, Robotics, CranesHoists; package data with their MIT
+licence headers) are imported in that order. Each crane is a ``CraneMotionDeviceSystemType``
+object ``Crane <id>`` under Objects, with a ``CraneMotionDeviceType`` holding the trolley and
+gantry travel axes (``CraneAxisType``); what OPC 40020 lacks (the verdict, its reasons, the
+wheel loads, wind, offsets and the advice) sits on the same object in the cranesense
+namespace. The advised largest trolley speed is also written to the trolley axis' speed-limit
+variables. The browse tree is in docs/interfaces.md.
+
+Secure by default: only Sign&Encrypt endpoints (Basic256Sha256, Aes128-Sha256-RsaOaep,
+Aes256-Sha256-RsaPss), client certificates checked against a trust folder, user names with
+passwords checked against a users file (:mod:`cranesense.interfaces.users`), anonymous
+refused. A ``None`` endpoint exists only with ``insecure=True``, which is logged.
+
+The server runs in its own thread and event loop; :meth:`OpcUaServer.offer` only notes the
+verdict, and the thread writes the noted verdicts ``rate`` times a second on the server's fast
+path (``write_attribute_value``), each value only when it changed.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import concurrent.futures
+import logging
+import math
+import socket
+import threading
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from importlib import resources
+from pathlib import Path
+from urllib.parse import urlparse
+
+from cranesense.interfaces import Pending
+from cranesense.interfaces.users import Users
+
+log = logging.getLogger("cranesense.opcua")
+
+NODESETS: tuple[str, ...] = (
+    "Opc.Ua.Di.NodeSet2.xml",
+    "Opc.Ua.Machinery.NodeSet2.xml",
+    "Opc.Ua.Robotics.NodeSet2.xml",
+    "Opc.Ua.CranesHoists.NodeSet2.xml",
+)
+"""The NodeSets in their import order (each needs the ones before it)."""
+CRANES_HOISTS = "http://opcfoundation.org/UA/CranesHoists/"
+DI = "http://opcfoundation.org/UA/DI/"
+NAMESPACE = "urn:cranesense:opcua"
+"""The cranesense namespace: the verdict and what OPC 40020 has no place for."""
+CRANE_SYSTEM_TYPE = 2112  # CraneMotionDeviceSystemType in CranesHoists
+CRANE_DEVICE_TYPE = 1392  # CraneMotionDeviceType
+CRANE_AXIS_TYPE = 1369  # CraneAxisType
+VERDICTS: tuple[str, ...] = ("SAFE", "WARNING", "DANGER", "UNKNOWN")
+"""The values of the ``VerdictEnum`` enumeration, in order (as on the UDP wire)."""
+
+# (browse name, verdict dict path, unit) of the cranesense Double variables
+DOUBLES: tuple[tuple[str, tuple[str, str], str], ...] = (
+    ("WheelLoadFL", ("indicators", "wheel_load_FL"), "N"),
+    ("WheelLoadFR", ("indicators", "wheel_load_FR"), "N"),
+    ("WheelLoadRL", ("indicators", "wheel_load_RL"), "N"),
+    ("WheelLoadRR", ("indicators", "wheel_load_RR"), "N"),
+    ("LateralOffset", ("indicators", "lateral_offset"), "m"),
+    ("VerticalLift", ("indicators", "vertical_lift"), "m"),
+    ("WindMean", ("advice", "wind_mean"), "m/s"),
+    ("WindGust", ("advice", "wind_gust"), "m/s"),
+    ("MaxTrolleyTorque", ("advice", "max_trolley_torque"), "N*m"),
+    ("MaxGantryTorque", ("advice", "max_gantry_torque"), "N*m"),
+    ("MaxSpeed", ("advice", "max_speed"), "m/s"),
+    ("DataAge", ("", "data_age"), "s"),
+)
+SPEED_LIMITS: tuple[str, ...] = (
+    "SpeedLimitDirPlus",
+    "SpeedLimitDirMinus",
+    "SpeedLimitDirPlusSetpoint",
+    "SpeedLimitDirMinusSetpoint",
+)
+"""The trolley axis' OPC 40020 speed-limit variables that carry the advised largest speed."""
+SPEED_LIMIT_FLAGS: tuple[str, ...] = ("SpeedLimitEnabledDirPlus", "SpeedLimitEnabledDirMinus")
+
+
+class OpcUaError(RuntimeError):
+    """The server could not start (a one-line message for the user)."""
+
+
+@dataclass(frozen=True)
+class OpcUaConfig:
+    """How the OPC UA server listens and whom it lets in.
+
+    Parameters
+    ----------
+    url
+        ``opc.tcp://HOST:PORT`` (port 0: any free port, see :attr:`OpcUaServer.url`).
+    users
+        The users who may log in (user name and password).
+    trust
+        Folder of trusted client certificates (DER or PEM); None trusts none.
+    pki
+        Folder for the server's own certificate and key, made on first start.
+    certificate, private_key
+        The server's certificate (DER or PEM) and key (PEM), if given rather than made.
+    insecure
+        Also offer the ``None`` security policy (and anonymous log-in): for tests on one
+        machine only.
+    rate
+        How often the values are written [Hz].
+    """
+
+    url: str
+    users: Users
+    trust: Path | None
+    pki: Path
+    certificate: Path | None = None
+    private_key: Path | None = None
+    insecure: bool = False
+    rate: float = 10.0
+
+
+def parse_url(url: str) -> tuple[str, int]:
+    """``opc.tcp://HOST:PORT`` -> (host, port); a ValueError says what is wrong."""
+    u = urlparse(url)
+    if u.scheme != "opc.tcp" or not u.hostname or u.port is None:
+        raise ValueError(f"{url!r}: expected opc.tcp://HOST:PORT, e.g. opc.tcp://127.0.0.1:4840")
+    return u.hostname, u.port
+
+
+class OpcUaServer:
+    """The OPC UA server as a :class:`~cranesense.interfaces.VerdictSink`."""
+
+    def __init__(self, config: OpcUaConfig) -> None:
+        self.config = config
+        self.pending = Pending()
+        self.url: str | None = None
+        self.application_uri = f"urn:{socket.gethostname()}:cranesense"
+        self.name = "opcua"
+        self.counts = {"writes": 0}
+        self._thread: threading.Thread | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._stopping: asyncio.Event | None = None
+        self._ready: concurrent.futures.Future = concurrent.futures.Future()
+        self._server = None
+        self._cranes: dict[int, _Crane] = {}
+
+    def offer(self, crane_id: int, verdict: dict) -> None:
+        self.pending.offer(crane_id, verdict)
+
+    async def start(self) -> None:
+        """Start the server thread; returns once clients can connect (raises OpcUaError)."""
+        self._thread = threading.Thread(target=self._main, name="cranesense-opcua", daemon=True)
+        self._thread.start()
+        await asyncio.wrap_future(self._ready)
+
+    async def stop(self) -> None:
+        if self._loop is not None and self._stopping is not None:
+            self._loop.call_soon_threadsafe(self._stopping.set)
+        if self._thread is not None:
+            await asyncio.to_thread(self._thread.join, 10.0)
+
+    # -- the server's thread ----------------------------------------------------------
+
+    def _main(self) -> None:
+        try:
+            asyncio.run(self._serve())
+        except BaseException as exc:  # the starter must hear of it, not hang
+            if not self._ready.done():
+                self._ready.set_exception(exc)
+            else:
+                log.exception("OPC UA server failed")
+
+    async def _serve(self) -> None:
+        self._loop = asyncio.get_running_loop()
+        self._stopping = asyncio.Event()
+        try:
+            server = await self._setup()
+            await server.start()
+        except OSError as exc:
+            raise OpcUaError(f"--opcua {self.config.url}: {exc.strerror or exc}") from None
+        self._server = server
+        sock = server.bserver._server.sockets[0].getsockname()  # the port, when 0 was asked
+        host, _ = parse_url(self.config.url)
+        self.url = f"opc.tcp://{host}:{sock[1]}"
+        self._ready.set_result(None)
+        period = 1.0 / self.config.rate
+        try:
+            while not self._stopping.is_set():
+                try:
+                    await asyncio.wait_for(self._stopping.wait(), period)
+                except TimeoutError:
+                    pass
+                try:
+                    await self._publish()
+                except Exception:  # one bad write must not end the server
+                    log.exception("OPC UA update failed")
+        finally:
+            await server.stop()
+
+    async def _setup(self):
+        from asyncua import Server, ua
+        from asyncua.crypto.truststore import TrustStore
+        from asyncua.crypto.validator import CertificateValidator, CertificateValidatorOptions
+
+        for name in ("asyncua", "asyncua.server", "asyncua.common"):
+            logging.getLogger(name).setLevel(logging.ERROR)  # type-import chatter
+        cfg = self.config
+        parse_url(cfg.url)
+        server = Server(user_manager=_UserManager(cfg.users))
+        await server.init()
+        server.set_server_name("cranesense")
+        await server.set_application_uri(self.application_uri)
+        server.set_endpoint(cfg.url)
+        cert, key = await self._certificate()
+        await server.load_certificate(str(cert))
+        await server.load_private_key(str(key))
+        P = ua.SecurityPolicyType
+        policies = [
+            P.Basic256Sha256_SignAndEncrypt,
+            P.Aes128Sha256RsaOaep_SignAndEncrypt,
+            P.Aes256Sha256RsaPss_SignAndEncrypt,
+        ]
+        if cfg.insecure:
+            policies.append(P.NoSecurity)
+            log.warning(
+                "OPC UA: --opcua-insecure: a None endpoint without signing or encryption is "
+                "on (log-in still needs a user and password); for a test bench only"
+            )
+        server.set_security_policy(policies)
+        # user name and password only: anonymous is refused on every endpoint
+        server.set_identity_tokens([ua.UserNameIdentityToken])
+        store = TrustStore([cfg.trust] if cfg.trust is not None else [], [])
+        try:
+            await store.load()
+        except ValueError as exc:  # a key or another file among the certificates
+            raise OpcUaError(f"--opcua-trust {cfg.trust}: {exc}") from None
+        O = CertificateValidatorOptions
+        # key-usage checks are left out: common clients' certificates lack non-repudiation
+        server.set_certificate_validator(
+            CertificateValidator(
+                O.TIME_RANGE | O.URI | O.TRUSTED | O.REVOKED | O.PEER_CLIENT, store
+            )
+        )
+        folder = resources.files("cranesense.interfaces.nodesets")
+        for name in NODESETS:
+            with resources.as_file(folder.joinpath(name)) as path:
+                await server.import_xml(str(path))
+        await server.load_data_type_definitions()
+        self._ns = await server.register_namespace(NAMESPACE)
+        self._ch = await server.get_namespace_index(CRANES_HOISTS)
+        self._di = await server.get_namespace_index(DI)
+        self._verdict_type = await _verdict_enum(server, self._ns)
+        return server
+
+    async def _certificate(self) -> tuple[Path, Path]:
+        """The server's certificate and key: the given ones, or made (once) in the pki folder."""
+        cfg = self.config
+        if cfg.certificate is not None and cfg.private_key is not None:
+            return cfg.certificate, cfg.private_key
+        from asyncua.crypto.cert_gen import setup_self_signed_certificate
+        from cryptography.x509.oid import ExtendedKeyUsageOID
+
+        cfg.pki.mkdir(parents=True, exist_ok=True)
+        cert, key = cfg.pki / "server-cert.der", cfg.pki / "server-key.pem"
+        made = not cert.exists()
+        await setup_self_signed_certificate(
+            key,
+            cert,
+            self.application_uri,
+            socket.gethostname(),
+            [ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH],
+            {"commonName": "cranesense OPC UA server", "organizationName": "cranesense"},
+        )
+        key.chmod(0o600)
+        if made:
+            log.warning("OPC UA: made the server certificate %s (give it to the clients)", cert)
+        return cert, key
+
+    async def _publish(self) -> None:
+        for cid, verdict in self.pending.take().items():
+            crane = self._cranes.get(cid)
+            if crane is None:
+                crane = self._cranes[cid] = await self._add_crane(cid)
+            self.counts["writes"] += await crane.write(verdict)
+
+    async def _add_crane(self, cid: int) -> _Crane:
+        from asyncua import ua
+
+        server, ns, ch, di = self._server, self._ns, self._ch, self._di
+        qn = ua.QualifiedName
+        system = await server.nodes.objects.add_object(
+            ua.NodeId(f"crane{cid}", ns),
+            qn(f"Crane {cid}", ns),
+            ua.NodeId(CRANE_SYSTEM_TYPE, ch),
+            instantiate_optional=False,
+        )
+        params = await system.get_child(f"{di}:ParameterSet")
+        global_limit = await params.add_variable(
+            ua.NodeId(f"crane{cid}.ParameterSet.SpeedLimitGlobalEnabled", ns),
+            qn("SpeedLimitGlobalEnabled", ch),
+            False,
+        )
+        devices = await system.get_child(
+            f"{await server.get_namespace_index('http://opcfoundation.org/UA/Robotics/')}"
+            ":MotionDevices"
+        )
+        device = await devices.add_object(
+            ua.NodeId(f"crane{cid}.Crane", ns),
+            qn("Crane", ns),
+            ua.NodeId(CRANE_DEVICE_TYPE, ch),
+            instantiate_optional=False,
+        )
+        axes_folder = await device.get_child(
+            f"{await server.get_namespace_index('http://opcfoundation.org/UA/Robotics/')}:Axes"
+        )
+        axes = {}
+        for name in ("Trolley", "Gantry"):
+            axes[name] = await axes_folder.add_object(
+                ua.NodeId(f"crane{cid}.{name}", ns),
+                qn(name, ns),
+                ua.NodeId(CRANE_AXIS_TYPE, ch),
+                instantiate_optional=True,
+            )
+        trolley = await axes["Trolley"].get_child(f"{di}:ParameterSet")
+        limits = [(await trolley.get_child(f"{ch}:{n}")).nodeid for n in SPEED_LIMITS]
+        flags = [(await trolley.get_child(f"{ch}:{n}")).nodeid for n in SPEED_LIMIT_FLAGS]
+        flags.append(global_limit.nodeid)
+        for nodeid in (*limits, *flags):
+            # the model lets clients write the setpoints: here cranesense is the one that does
+            node = server.get_node(nodeid)
+            for attr in (ua.AttributeIds.AccessLevel, ua.AttributeIds.UserAccessLevel):
+                await node.write_attribute(attr, ua.DataValue(ua.Variant(1, ua.VariantType.Byte)))
+        own = {}
+
+        async def var(name: str, value, vtype, unit: str = "", rank: int = -1, datatype=None):
+            node = await system.add_variable(
+                ua.NodeId(f"crane{cid}.{name}", ns),
+                qn(name, ns),
+                ua.Variant(value, vtype),
+                datatype=datatype,
+            )
+            if unit:
+                await node.write_attribute(
+                    ua.AttributeIds.Description,
+                    ua.DataValue(ua.Variant(ua.LocalizedText(f"[{unit}]"))),
+                )
+            if rank != -1:
+                await node.write_value_rank(rank)
+                await node.write_array_dimensions([0])
+            own[name] = node.nodeid
+            return node
+
+        await var(
+            "Verdict",
+            VERDICTS.index("UNKNOWN"),
+            ua.VariantType.Int32,
+            datatype=self._verdict_type,
+        )
+        await var("Reasons", [], ua.VariantType.String, rank=1)
+        await var("Criteria", [], ua.VariantType.String, rank=1)
+        for name, _, unit in DOUBLES:
+            await var(name, math.nan, ua.VariantType.Double, unit)
+        await var("StopRecommended", False, ua.VariantType.Boolean)
+        return _Crane(server, own, limits, flags)
+
+
+class _Crane:
+    """One crane's nodes and the values last written to them (each written when it changes)."""
+
+    def __init__(self, server, own: dict, limits: list, flags: list) -> None:
+        self.server, self.own, self.limits, self.flags = server, own, limits, flags
+        self.last: dict = {}
+
+    async def write(self, v: dict) -> int:
+        from asyncua import ua
+
+        when = datetime.fromtimestamp(v.get("issued", 0.0), UTC)
+        advice = v.get("advice") or {}
+        groups = {"indicators": v.get("indicators") or {}, "advice": advice, "": v}
+        T = ua.VariantType
+        values: list[tuple[object, object, object]] = [
+            (self.own["Verdict"], VERDICTS.index(v["verdict"]), T.Int32),
+            (self.own["Reasons"], list(v.get("reasons", ())), T.String),
+            (self.own["Criteria"], list(v.get("criteria", ())), T.String),
+            (self.own["StopRecommended"], bool(advice.get("stop_recommended", False)), T.Boolean),
+        ]
+        for name, (group, key), _ in DOUBLES:
+            x = groups[group].get(key)
+            values.append((self.own[name], math.nan if x is None else float(x), T.Double))
+        speed = advice.get("max_speed")
+        speed = math.nan if speed is None or v["verdict"] == "UNKNOWN" else float(speed)
+        values += [(n, speed, T.Double) for n in self.limits]
+        values += [(n, math.isfinite(speed), T.Boolean) for n in self.flags]
+        n = 0
+        for node, value, vtype in values:
+            if self.last.get(node) == value and not _nan(value):
+                continue
+            if _nan(value) and _nan(self.last.get(node)):
+                continue
+            self.last[node] = value
+            if _nan(value):  # no value: bad quality rather than a NaN a PLC might use
+                dv = ua.DataValue(
+                    ua.Variant(None, ua.VariantType.Null),
+                    StatusCode=ua.StatusCode(ua.StatusCodes.BadNoData),
+                    SourceTimestamp=when,
+                )
+            else:
+                dv = ua.DataValue(ua.Variant(value, vtype), SourceTimestamp=when)
+            await self.server.write_attribute_value(node, dv)
+            n += 1
+        return n
+
+
+def _nan(x: object) -> bool:
+    return isinstance(x, float) and math.isnan(x)
+
+
+async def _verdict_enum(server, ns: int):
+    """The ``VerdictEnum`` enumeration data type (SAFE, WARNING, DANGER, UNKNOWN)."""
+    from asyncua.common.structures104 import new_enum
+
+    node = await new_enum(server, ns, "VerdictEnum", list(VERDICTS))
+    await server.load_data_type_definitions()
+    return node.nodeid
+
+
+class _UserManager:
+    """asyncua's user check: a known user with the right password, nobody else."""
+
+    def __init__(self, users: Users) -> None:
+        self.users = users
+
+    def get_user(self, iserver, username=None, password=None, certificate=None):
+        from asyncua.crypto.permission_rules import User, UserRole
+
+        if username is None or password is None:
+            return None
+        if isinstance(password, bytes):
+            password = password.decode("utf-8", "replace")
+        if self.users.check(username, password):
+            return User(role=UserRole.User, name=username)
+        log.warning("OPC UA: refused log-in of user %r", username)
+        return None

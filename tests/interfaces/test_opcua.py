@@ -1,0 +1,184 @@
+"""The OPC UA server with asyncua's real client: certificates, users, the crane's nodes."""
+
+from __future__ import annotations
+
+import asyncio
+import time
+
+import pytest
+from asyncua import Client, ua
+from asyncua.crypto.security_policies import (
+    SecurityPolicyAes256Sha256RsaPss,
+    SecurityPolicyBasic256Sha256,
+)
+
+from cranesense.interfaces.opcua import NAMESPACE, VERDICTS, OpcUaConfig, OpcUaServer
+from cranesense.interfaces.users import Users, hash_password
+from tests.interfaces.conftest import make_client_certificate
+
+CLIENT_URI = "urn:cranesense-tests:scada"
+ROBOTICS = "http://opcfoundation.org/UA/Robotics/"
+CRANES = "http://opcfoundation.org/UA/CranesHoists/"
+DI = "http://opcfoundation.org/UA/DI/"
+
+
+def verdict(name: str, reasons=(), speed=0.5, **indicators) -> dict:
+    return {
+        "crane_id": 3,
+        "verdict": name,
+        "criteria": ["lift_off"] if name == "DANGER" else [],
+        "reasons": list(reasons),
+        "indicators": {"wheel_load_FL": 81_000.0, **indicators},
+        "advice": {"max_speed": speed, "stop_recommended": name == "DANGER", "wind_mean": 12.0},
+        "issued": time.time(),
+        "data_age": 0.01,
+    }
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    d = tmp_path_factory.mktemp("opcua")
+    trust, other = d / "trust", d / "other"
+    trust.mkdir()
+    other.mkdir()
+    cert, key = make_client_certificate(trust, "scada", CLIENT_URI)
+    stranger = make_client_certificate(other, "stranger", CLIENT_URI)
+    users = Users({"operator": hash_password("right horse battery")})
+    srv = OpcUaServer(OpcUaConfig("opc.tcp://127.0.0.1:0", users, trust, d / "pki", rate=20.0))
+    asyncio.run(srv.start())
+    srv.offer(3, verdict("SAFE"))
+    try:
+        yield srv, (cert, key), stranger
+    finally:
+        asyncio.run(srv.stop())
+
+
+def client(url: str, cert_key, user="operator", password="right horse battery"):
+    c = Client(url, timeout=10)
+    c.application_uri = CLIENT_URI
+    c.secure_channel_timeout = 30_000
+    if user is not None:
+        c.set_user(user)
+        c.set_password(password)
+    return c
+
+
+async def secure(c: Client, cert_key, policy=SecurityPolicyBasic256Sha256) -> Client:
+    cert, key = cert_key
+    await c.set_security(policy, str(cert), str(key), mode=ua.MessageSecurityMode.SignAndEncrypt)
+    return c
+
+
+async def crane_node(c: Client, cid: int):
+    ns = await c.get_namespace_index(NAMESPACE)
+    return ns, await c.nodes.objects.get_child(f"{ns}:Crane {cid}")
+
+
+def test_client_with_certificate_and_password_browses_reads_and_subscribes(server):
+    srv, good, _ = server
+
+    async def run():
+        c = await secure(client(srv.url, good), good)
+        async with c:
+            ns, crane = await crane_node(c, 3)
+            # one CraneMotionDeviceSystemType object per crane
+            ch = await c.get_namespace_index(CRANES)
+            tdef = await crane.read_type_definition()
+            assert tdef == ua.NodeId(2112, ch)
+            node = await crane.get_child(f"{ns}:Verdict")
+            assert VERDICTS[await node.read_value()] == "SAFE"
+            enum = c.get_node(await node.read_data_type())
+            assert (await enum.read_browse_name()).Name == "VerdictEnum"
+            changes: list = []
+
+            class Handler:
+                def datachange_notification(self, node, val, data):
+                    changes.append(val)
+
+            sub = await c.create_subscription(50, Handler())
+            await sub.subscribe_data_change(node)
+            reasons = await crane.get_child(f"{ns}:Reasons")
+            srv.offer(3, verdict("DANGER", ["RL lifted off the rail"], speed=0.0))
+            deadline = time.monotonic() + 10
+            while VERDICTS.index("DANGER") not in changes and time.monotonic() < deadline:
+                await asyncio.sleep(0.05)
+            assert VERDICTS.index("DANGER") in changes
+            assert await reasons.read_value() == ["RL lifted off the rail"]
+            rob, di = await c.get_namespace_index(ROBOTICS), await c.get_namespace_index(DI)
+            limit = await crane.get_child(
+                [
+                    f"{rob}:MotionDevices",
+                    f"{ns}:Crane",
+                    f"{rob}:Axes",
+                    f"{ns}:Trolley",
+                    f"{di}:ParameterSet",
+                    f"{ch}:SpeedLimitDirPlus",
+                ]
+            )
+            assert await limit.read_value() == 0.0
+            stop = await crane.get_child(f"{ns}:StopRecommended")
+            assert await stop.read_value() is True
+            # the advice is read-only for clients
+            with pytest.raises(ua.UaStatusCodeError):
+                await limit.write_value(ua.DataValue(ua.Variant(1.0, ua.VariantType.Double)))
+            await sub.delete()
+
+    asyncio.run(run())
+
+
+def test_the_newer_rsa_pss_policy_is_offered(server):
+    srv, good, _ = server
+
+    async def run():
+        c = await secure(client(srv.url, good), good, SecurityPolicyAes256Sha256RsaPss)
+        async with c:
+            _, crane = await crane_node(c, 3)
+            assert crane is not None
+
+    asyncio.run(run())
+
+
+def test_no_none_endpoint_and_no_anonymous_log_in(server):
+    srv, good, _ = server
+
+    async def run():
+        endpoints = await Client(srv.url, timeout=10).connect_and_get_server_endpoints()
+        modes = {e.SecurityMode for e in endpoints}
+        assert modes == {ua.MessageSecurityMode.SignAndEncrypt}
+        tokens = {t.TokenType for e in endpoints for t in e.UserIdentityTokens}
+        assert tokens == {ua.UserTokenType.UserName}
+        with pytest.raises(Exception):  # noqa: B017 (whatever the refusal, no session)
+            async with client(srv.url, None, user=None):
+                pass
+        anonymous = await secure(client(srv.url, good, user=None), good)
+        with pytest.raises(ua.UaStatusCodeError):
+            async with anonymous:
+                pass
+
+    asyncio.run(run())
+
+
+def test_untrusted_certificate_is_refused(server):
+    srv, _, stranger = server
+
+    async def run():
+        c = await secure(client(srv.url, stranger), stranger)
+        with pytest.raises(ua.UaStatusCodeError) as err:
+            async with c:
+                pass
+        assert "Untrusted" in type(err.value).__name__ or "Untrusted" in str(err.value)
+
+    asyncio.run(run())
+
+
+def test_wrong_password_is_refused(server):
+    srv, good, _ = server
+
+    async def run():
+        for user, password in (("operator", "wrong"), ("nobody", "right horse battery")):
+            c = await secure(client(srv.url, good, user, password), good)
+            with pytest.raises(ua.uaerrors.BadUserAccessDenied):
+                async with c:
+                    pass
+
+    asyncio.run(run())
