@@ -41,7 +41,8 @@ class Broker:
         self.conf = folder / "mosquitto.conf"
         self.conf.write_text(
             f"listener {self.port} 127.0.0.1\nallow_anonymous false\npassword_file {passwd}\n"
-            "persistence false\nlog_type error\n"
+            "persistence false\nlog_type error\n" + ("user root\n" if os.geteuid() == 0 else "")
+            # as root, mosquitto would drop to its own user, who cannot read the test folder
         )
         self.proc: subprocess.Popen | None = None
 
@@ -130,8 +131,14 @@ class Subscriber:
         assert self.subscribed.wait(10), "the subscriber did not subscribe"
 
     def _on_message(self, client, userdata, msg) -> None:
+        from google.protobuf.message import DecodeError
+
+        try:
+            payload = self.payload_class.FromString(msg.payload)
+        except DecodeError:  # the tests' own malformed command
+            payload = None
         with self.lock:
-            self.messages.append((msg.topic, self.payload_class.FromString(msg.payload)))
+            self.messages.append((msg.topic, payload))
 
     def of(self, kind: str, device: str | None = None) -> list:
         with self.lock:
