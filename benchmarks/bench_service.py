@@ -59,7 +59,9 @@ def health(base: str) -> dict:
 
 
 class Service:
-    def __init__(self, model: str, folder: Path, key_file: Path | None = None) -> None:
+    def __init__(
+        self, model: str, folder: Path, key_file: Path | None = None, extra: tuple = ()
+    ) -> None:
         self.udp, web = free_port(), free_port(socket.SOCK_STREAM)
         self.base = f"http://127.0.0.1:{web}"
         self.db = folder / "bench.db"
@@ -79,6 +81,7 @@ class Service:
         ]
         if key_file is not None:
             args += ["--key-file", str(key_file)]
+        args += list(extra)
         self.proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         deadline = time.monotonic() + 120
         while True:
@@ -130,8 +133,11 @@ async def raw_ceiling(seconds: float = 3.0) -> float:
     return rate
 
 
-def load_run(service: Service, folder: Path, cranes: int, seconds: float) -> dict:
-    """Play ``cranes`` cranes at 100 Hz for ``seconds`` (real time) from another process."""
+def load_run(
+    service: Service, folder: Path, cranes: int, seconds: float, first_id: int | None = None
+) -> dict:
+    """Play ``cranes`` cranes at 100 Hz for ``seconds`` (real time) from another process
+    (crane ids from `first_id`, by default new ones)."""
     scenario = folder / f"hazard-{seconds:g}s.toml"
     scenario.write_text(scenario_toml(load_scenario("paper-hazard").replace(duration=seconds)))
     before = health(service.base)
@@ -147,7 +153,7 @@ def load_run(service: Service, folder: Path, cranes: int, seconds: float) -> dic
             "--cranes",
             str(cranes),
             "--crane-id",
-            str(before["sessions"] * 1000 + 1),
+            str(before["sessions"] * 1000 + 1 if first_id is None else first_id),
         ],
         capture_output=True,
         text=True,

@@ -278,6 +278,8 @@ class OpcUaServer:
             crane = self._cranes.get(cid)
             if crane is None:
                 crane = self._cranes[cid] = await self._add_crane(cid)
+                # making a crane's nodes takes tens of ms: let clients be served between
+                await asyncio.sleep(0)
             self.counts["writes"] += await crane.write(verdict)
 
     async def _add_crane(self, cid: int) -> _Crane:
