@@ -25,6 +25,7 @@ from cranesense.cli import (
 )
 from cranesense.cli import doe as doe_cli
 from cranesense.cli import fusion_eval as fusion_eval_cli
+from cranesense.cli import store as store_cli
 from cranesense.cli._common import USAGE_ERROR, print_error
 
 
@@ -83,6 +84,7 @@ app.command("evaluate")(evaluate.evaluate)
 app.command("doe")(doe_cli.doe)
 app.command("doe-report")(doe_cli.doe_report)
 app.command("fusion-eval")(fusion_eval_cli.fusion_eval)
+app.add_typer(store_cli.app, name="store")
 
 if __name__ == "__main__":  # pragma: no cover
     app()

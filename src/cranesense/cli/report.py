@@ -15,32 +15,48 @@ from cranesense.cli.runfile import load_run
 from cranesense.report.html import FIGURES, paper_figures, render_report, write_report
 from cranesense.safety import assess_frame
 from cranesense.spec import WHEELS, load_crane
-from cranesense.store.database import SQLiteStore, StoreError
+from cranesense.store.database import StoreError
+from cranesense.store.open import open_store
+from cranesense.store.postgres import is_postgres_url
 
 
-def stored_channels(db: Path, crane_id: int, start: float, end: float) -> tuple[dict, dict]:
+def stored_channels(
+    db: str | Path,
+    crane_id: int,
+    start: float,
+    end: float,
+    station: str | None = None,
+    password_file: Path | None = None,
+) -> tuple[dict, dict]:
     """A crane's stored samples with the verdict that followed each, as run-like channels.
 
     Wheel loads, offsets and nominal loads come from the verdicts (the model's estimate); the
     measured channels from the samples. Times are seconds from the first sample.
     """
-    if not db.is_file():
+    fleet = is_postgres_url(str(db))
+    if fleet and station is None:
+        fail("--db postgresql://... needs --station NAME (the fleet holds many)")
+    if not fleet and not Path(db).is_file():
         fail(f"--db {db}: no such database")
     try:
-        store = SQLiteStore(db)
+        store = open_store(db, station=station, password_file=password_file, readonly=True)
+        try:
+            samples = store.samples(crane_id, start, end, station=station)
+            verdicts = [
+                v
+                for v in store.verdicts(crane_id, start - 1.0, end + 60.0, station=station)
+                if v.get("wheel_load_FL") is not None
+            ]
+        finally:
+            store.close()
     except StoreError as exc:
         fail(str(exc))
-    try:
-        samples = store.samples(crane_id, start, end)
-        verdicts = [
-            v
-            for v in store.verdicts(crane_id, start - 1.0, end + 60.0)
-            if v.get("wheel_load_FL") is not None
-        ]
-    finally:
-        store.close()
     if not samples or not verdicts:
-        fail(f"--db {db}: no judged samples of crane {crane_id} between {start:g} and {end:g}")
+        where = f" of station {station}" if station else ""
+        fail(
+            f"--db {store.path}: no judged samples of crane {crane_id}{where} "
+            f"between {start:g} and {end:g}"
+        )
     v_time = np.array([v["time"] for v in verdicts])
     received = np.array([s["received_time"] for s in samples])
     pick = np.minimum(np.searchsorted(v_time, received - 1e-6), len(verdicts) - 1)
@@ -62,7 +78,21 @@ def report(
     run: Annotated[Path | None, typer.Argument(metavar="[RUN.parquet]")] = None,
     out: Annotated[Path, typer.Option("--out", help="The HTML report.")] = Path("report.html"),
     png: Annotated[Path | None, typer.Option("--png", metavar="DIR", help="Also PNGs.")] = None,
-    db: Annotated[Path | None, typer.Option("--db", help="A service's database.")] = None,
+    db: Annotated[
+        str | None,
+        typer.Option(
+            "--db",
+            metavar="FILE|postgresql://USER@HOST:PORT/DB",
+            help="A service's SQLite database, or the fleet's PostgreSQL.",
+        ),
+    ] = None,
+    station: Annotated[
+        str | None, typer.Option("--station", help="The crane's station (needed for PostgreSQL).")
+    ] = None,
+    db_password_file: Annotated[
+        Path | None,
+        typer.Option("--db-password-file", help="With PostgreSQL: a file holding the password."),
+    ] = None,
     crane_id: Annotated[int | None, typer.Option("--crane", help="Crane id in the db.")] = None,
     start: Annotated[float, typer.Option("--from", help="Unix time [s].")] = -math.inf,
     end: Annotated[float, typer.Option("--to", help="Unix time [s].")] = math.inf,
@@ -86,14 +116,15 @@ def report(
             fail("--db needs --crane N (the crane id)")
         with user_errors():
             spec_obj = load_crane(spec)
-        channels, nominal = stored_channels(db, crane_id, start, end)
+        channels, nominal = stored_channels(db, crane_id, start, end, station, db_password_file)
         limits = spec_obj.safety
         try:
             a = assess_frame(channels, nominal, limits)
         except ValueError as exc:
             fail(f"--db {db}: cannot assess crane {crane_id}: {exc}")
         crane, scenario = spec_obj.model_dump(mode="json"), None
-        title = f"cranesense report: crane {crane_id} from {db.name}"
+        source = f"station {station}" if is_postgres_url(db) else Path(db).name
+        title = f"cranesense report: crane {crane_id} from {source}"
     figures = paper_figures(channels, nominal, limits)
     write_report(out, render_report(title, channels, a, limits, crane, scenario, figures))
     lines = [f"wrote {out} (verdict {a.verdict.value})"]

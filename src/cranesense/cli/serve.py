@@ -17,7 +17,8 @@ from cranesense.fusion import Estimator
 from cranesense.fusion.bank import FusionBank
 from cranesense.fusion.gap_estimator import RailGapEstimator
 from cranesense.spec import CraneSpec, load_crane
-from cranesense.store.database import SQLiteStore, StoreError
+from cranesense.store.database import StoreError
+from cranesense.store.open import Store, open_store
 from cranesense.stream import protocol as proto
 from cranesense.stream.service import VERDICT_COLUMNS, CraneService, ServiceConfig
 from cranesense.web import live
@@ -60,6 +61,34 @@ def load_fusion(model: str, crane: CraneSpec, history_dir: Path | None):
     return FusionBank(surrogate, crane, history=history)
 
 
+class StoreCollector:
+    """``/metrics`` of the store: rows spooled, rows dropped (spool full), connected."""
+
+    def __init__(self, store: Store) -> None:
+        self.store = store
+
+    def collect(self):
+        from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily
+
+        store = self.store
+        spooled = GaugeMetricFamily(
+            "cranesense_store_spooled_rows", "Rows waiting in the local spool"
+        )
+        spooled.add_metric([], getattr(store, "spooled", 0))
+        yield spooled
+        dropped = CounterMetricFamily(
+            "cranesense_store_dropped_rows",
+            "Rows lost: the database away and the spool full",
+            labels=["table"],
+        )
+        for table, n in getattr(store, "dropped", {}).items():
+            dropped.add_metric([table], n)
+        yield dropped
+        up = GaugeMetricFamily("cranesense_store_connected", "Whether the database is reachable")
+        up.add_metric([], float(getattr(store, "connected", True)))
+        yield up
+
+
 def serve(
     model: Annotated[
         str,
@@ -71,9 +100,27 @@ def serve(
     ],
     listen: Annotated[str, typer.Option("--listen", metavar="HOST:PORT")] = "127.0.0.1:47800",
     http: Annotated[str, typer.Option("--http", metavar="HOST:PORT")] = "127.0.0.1:8080",
-    db: Annotated[Path, typer.Option("--db", help="SQLite database (WAL).")] = Path(
-        "cranesense.db"
-    ),
+    db: Annotated[
+        str,
+        typer.Option(
+            "--db",
+            metavar="FILE|postgresql://USER@HOST:PORT/DB",
+            help="SQLite database (WAL), or the fleet's PostgreSQL (password from PGPASSFILE "
+            "or --db-password-file).",
+        ),
+    ] = "cranesense.db",
+    station: Annotated[
+        str | None,
+        typer.Option("--station", help="This station's name in the database [default: host name]."),
+    ] = None,
+    spool: Annotated[
+        Path,
+        typer.Option("--spool", help="With PostgreSQL: local spool while the database is away."),
+    ] = Path("cranesense-spool.db"),
+    db_password_file: Annotated[
+        Path | None,
+        typer.Option("--db-password-file", help="With PostgreSQL: a file holding the password."),
+    ] = None,
     key_file: Annotated[Path | None, typer.Option("--key-file", help="Shared HMAC key.")] = None,
     verdict_to: Annotated[
         str | None, typer.Option("--verdict-to", metavar="HOST:PORT", help="Verdict datagrams.")
@@ -123,7 +170,14 @@ def serve(
         )
         advisor = Advisor(spec) if advice else None
     try:
-        store = SQLiteStore(db, [c.name for c in proto.CHANNELS], list(VERDICT_COLUMNS))
+        store = open_store(
+            db,
+            [c.name for c in proto.CHANNELS],
+            list(VERDICT_COLUMNS),
+            station=station,
+            spool=spool,
+            password_file=db_password_file,
+        )
     except StoreError as exc:
         fail(str(exc))
     try:
@@ -135,11 +189,12 @@ def serve(
 async def _run(
     estimator: Estimator | FusionBank,
     crane: CraneSpec,
-    store: SQLiteStore,
+    store: Store,
     config: ServiceConfig,
     advisor: Advisor | None,
 ) -> None:
     service = CraneService(estimator, crane, store, config, advisor=advisor)
+    service.metrics.registry.register(StoreCollector(store))
     service.add_routes(lambda app: live.mount(app, service.snapshot, store))
     try:
         await service.start()

@@ -18,6 +18,7 @@ import itertools
 import json
 import queue
 import re
+import socket
 import sqlite3
 import threading
 import time
@@ -25,8 +26,36 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
 
-SCHEMA_VERSION = 2
+from cranesense.store.schema import SCHEMA_VERSION, migrations
+
+__all__ = ["SCHEMA_VERSION", "EventRow", "SQLiteStore", "SampleRow", "StoreError", "VerdictRow"]
+
 _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+_STATION = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
+
+
+def default_station() -> str:
+    """The station name when none is given: this machine's host name."""
+    return socket.gethostname().split(".")[0] or "station"
+
+
+def check_station(name: str) -> str:
+    """``name`` if it is a valid station name (letters, digits, ``.``, ``_``, ``-``; 64 at most)."""
+    if not _STATION.match(name):
+        raise ValueError(
+            f"invalid station name {name!r} (letters, digits, '.', '_', '-'; at most 64)"
+        )
+    return name
+
+
+def latest_per_source(rows: Sequence[VerdictRow]) -> list[VerdictRow]:
+    """The newest verdict of every source in ``rows`` (for ``crane_state``)."""
+    latest: dict[int, VerdictRow] = {}
+    for r in rows:
+        held = latest.get(r.source)
+        if held is None or r.time >= held.time:
+            latest[r.source] = r
+    return list(latest.values())
 
 
 class StoreError(RuntimeError):
@@ -58,28 +87,6 @@ class EventRow(NamedTuple):
     source: int | None
     kind: str
     detail: Mapping[str, Any] = {}
-
-
-def _migrations(sample_columns: Sequence[str], verdict_columns: Sequence[str]) -> list[list[str]]:
-    """Schema steps; step ``i`` takes the database from version ``i`` to ``i + 1``."""
-    samples = ", ".join(f'"{c}" REAL' for c in sample_columns)
-    verdicts = ", ".join(f'"{c}" REAL' for c in verdict_columns)
-    return [
-        [
-            "CREATE TABLE samples (source INTEGER NOT NULL, sequence INTEGER NOT NULL, "
-            f"sensor_time REAL NOT NULL, received_time REAL NOT NULL{', ' if samples else ''}"
-            f"{samples})",
-            "CREATE INDEX samples_source_time ON samples (source, sensor_time)",
-            "CREATE TABLE verdicts (source INTEGER NOT NULL, time REAL NOT NULL, "
-            "verdict TEXT NOT NULL, criteria TEXT NOT NULL, model_version INTEGER NOT NULL"
-            f"{', ' if verdicts else ''}{verdicts})",
-            "CREATE INDEX verdicts_source_time ON verdicts (source, time)",
-            "CREATE TABLE events (time REAL NOT NULL, source INTEGER, kind TEXT NOT NULL, "
-            "detail TEXT NOT NULL)",
-        ],
-        # version 2: the verdict's reasons in words
-        ["ALTER TABLE verdicts ADD COLUMN reasons TEXT NOT NULL DEFAULT '[]'"],
-    ]
 
 
 MAX_PARAMETERS = 999
@@ -135,6 +142,8 @@ class SQLiteStore:
         Longest time a queued row waits for its commit [s].
     batch_size
         Rows that trigger a commit before the interval is up.
+    station
+        Written into every row's ``station`` column (default: the host name).
     """
 
     def __init__(
@@ -144,10 +153,12 @@ class SQLiteStore:
         verdict_columns: Sequence[str] = (),
         commit_interval: float = 0.05,
         batch_size: int = 2000,
+        station: str | None = None,
     ) -> None:
         for name in (*sample_columns, *verdict_columns):
             if not _NAME.match(name):
                 raise ValueError(f"invalid column name {name!r}")
+        self.station = check_station(station if station is not None else default_station())
         self.path = Path(path)
         self.sample_columns = tuple(sample_columns)
         self.verdict_columns = tuple(verdict_columns)
@@ -171,7 +182,7 @@ class SQLiteStore:
             db.execute("PRAGMA journal_mode=WAL")
             db.execute("PRAGMA synchronous=FULL")
             version = db.execute("PRAGMA user_version").fetchone()[0]
-            steps = _migrations(self.sample_columns, self.verdict_columns)
+            steps = migrations("sqlite", self.sample_columns, self.verdict_columns)
             if version > len(steps):
                 raise StoreError(
                     f"{path}: schema version {version} is newer than this cranesense ({len(steps)})"
@@ -281,6 +292,7 @@ class SQLiteStore:
 
     def _commit(self, batch: dict[str, list[Any]]) -> None:
         db = self._db
+        station = self.station
         db.execute("BEGIN")
         try:
             if batch["samples"]:
@@ -288,9 +300,10 @@ class SQLiteStore:
                 _insert(
                     db,
                     "samples",
-                    ["source", "sequence", "sensor_time", "received_time", *cols],
+                    ["station", "source", "sequence", "sensor_time", "received_time", *cols],
                     batch["samples"],
                     lambda r: (
+                        station,
                         r.source,
                         r.sequence,
                         r.sensor_time,
@@ -303,9 +316,19 @@ class SQLiteStore:
                 _insert(
                     db,
                     "verdicts",
-                    ["source", "time", "verdict", "criteria", "model_version", "reasons", *cols],
+                    [
+                        "station",
+                        "source",
+                        "time",
+                        "verdict",
+                        "criteria",
+                        "model_version",
+                        "reasons",
+                        *cols,
+                    ],
                     batch["verdicts"],
                     lambda r: (
+                        station,
                         r.source,
                         r.time,
                         r.verdict,
@@ -315,10 +338,34 @@ class SQLiteStore:
                         *map(r.values.get, cols),
                     ),
                 )
+                db.executemany(
+                    "INSERT INTO crane_state (station, source, time, verdict, criteria, reasons, "
+                    "model_version) VALUES (?, ?, ?, ?, ?, ?, ?) ON CONFLICT (station, source) "
+                    "DO UPDATE SET time = excluded.time, verdict = excluded.verdict, "
+                    "criteria = excluded.criteria, reasons = excluded.reasons, "
+                    "model_version = excluded.model_version "
+                    "WHERE excluded.time >= crane_state.time",
+                    [
+                        (
+                            station,
+                            r.source,
+                            r.time,
+                            r.verdict,
+                            ",".join(r.criteria),
+                            json.dumps(list(r.reasons)),
+                            r.model_version,
+                        )
+                        for r in latest_per_source(batch["verdicts"])
+                    ],
+                )
             if batch["events"]:
                 db.executemany(
-                    "INSERT INTO events (time, source, kind, detail) VALUES (?, ?, ?, ?)",
-                    [(r.time, r.source, r.kind, json.dumps(r.detail)) for r in batch["events"]],
+                    "INSERT INTO events (station, time, source, kind, detail) "
+                    "VALUES (?, ?, ?, ?, ?)",
+                    [
+                        (station, r.time, r.source, r.kind, json.dumps(r.detail))
+                        for r in batch["events"]
+                    ],
                 )
             db.execute("COMMIT")
         except BaseException:
@@ -330,52 +377,93 @@ class SQLiteStore:
 
     # -- reading --------------------------------------------------------------------------
 
-    def count(self, table: str, source: int | None = None) -> int:
+    def _reader(self) -> sqlite3.Connection:
+        reader = sqlite3.connect(self.path)
+        reader.row_factory = sqlite3.Row
+        return reader
+
+    def count(self, table: str, source: int | None = None, station: str | None = None) -> int:
         """Rows on disk in ``samples``, ``verdicts`` or ``events`` (all sessions)."""
         if table not in self._committed:
             raise ValueError(f"no table {table!r}")
+        where, args = _where(source=source, station=station)
         reader = sqlite3.connect(self.path)
         try:
-            if source is None:
-                return reader.execute(f"SELECT COUNT(*) FROM {table}").fetchone()[0]
-            return reader.execute(
-                f"SELECT COUNT(*) FROM {table} WHERE source = ?", (source,)
-            ).fetchone()[0]
+            return reader.execute(f"SELECT COUNT(*) FROM {table}{where}", args).fetchone()[0]
         finally:
             reader.close()
 
     def samples(
-        self, source: int, start: float = float("-inf"), end: float = float("inf")
+        self,
+        source: int,
+        start: float = float("-inf"),
+        end: float = float("inf"),
+        station: str | None = None,
     ) -> list[dict[str, Any]]:
-        """Samples of one source between two sensor times, oldest first."""
-        return self._select("samples", "sensor_time", source, start, end)
+        """Samples of one source between two sensor times, oldest first (any station if None)."""
+        return self._select("samples", "sensor_time", source, start, end, station)
 
     def verdicts(
-        self, source: int, start: float = float("-inf"), end: float = float("inf")
+        self,
+        source: int,
+        start: float = float("-inf"),
+        end: float = float("inf"),
+        station: str | None = None,
     ) -> list[dict[str, Any]]:
-        return self._select("verdicts", "time", source, start, end)
+        return self._select("verdicts", "time", source, start, end, station)
 
-    def events(self, kind: str | None = None) -> list[dict[str, Any]]:
-        reader = sqlite3.connect(self.path)
-        reader.row_factory = sqlite3.Row
+    def events(self, kind: str | None = None, station: str | None = None) -> list[dict[str, Any]]:
+        where, args = _where(kind=kind, station=station)
+        reader = self._reader()
         try:
-            sql = "SELECT * FROM events" + (" WHERE kind = ?" if kind else "") + " ORDER BY time"
-            rows = reader.execute(sql, (kind,) if kind else ()).fetchall()
+            rows = reader.execute(f"SELECT * FROM events{where} ORDER BY time", args).fetchall()
         finally:
             reader.close()
         return [dict(r) | {"detail": json.loads(r["detail"])} for r in rows]
 
+    def fleet(self) -> list[dict[str, Any]]:
+        """Every station's cranes with their latest stored verdict."""
+        reader = self._reader()
+        try:
+            rows = reader.execute("SELECT * FROM crane_state ORDER BY station, source").fetchall()
+        finally:
+            reader.close()
+        return [dict(r) | {"reasons": json.loads(r["reasons"])} for r in rows]
+
+    def prune(self, before: float) -> dict[str, int]:
+        """Delete rows older than ``before`` (Unix time [s]); the rows deleted per table."""
+        self.flush()
+        gone = {}
+        db = self._reader()
+        try:
+            for table, column in (("samples", "sensor_time"), ("verdicts", "time")):
+                gone[table] = db.execute(
+                    f"DELETE FROM {table} WHERE {column} < ?", (before,)
+                ).rowcount
+            gone["events"] = db.execute("DELETE FROM events WHERE time < ?", (before,)).rowcount
+            db.commit()
+        finally:
+            db.close()
+        return gone
+
     def _select(
-        self, table: str, column: str, source: int, start: float, end: float
+        self, table: str, column: str, source: int, start: float, end: float, station: str | None
     ) -> list[dict[str, Any]]:
-        reader = sqlite3.connect(self.path)
-        reader.row_factory = sqlite3.Row
+        where, args = _where(source=source, station=station)
+        reader = self._reader()
         try:
             rows = reader.execute(
-                f"SELECT * FROM {table} WHERE source = ? AND {column} BETWEEN ? AND ? "
-                f"ORDER BY {column}",
-                (source, max(start, -1e300), min(end, 1e300)),
+                f"SELECT * FROM {table}{where} AND {column} BETWEEN ? AND ? ORDER BY {column}",
+                (*args, max(start, -1e300), min(end, 1e300)),
             ).fetchall()
         finally:
             reader.close()
         return [dict(r) for r in rows]
+
+
+def _where(**equal: object) -> tuple[str, tuple]:
+    """A ``WHERE`` clause for the given column values (None: any value)."""
+    pairs = [(k, v) for k, v in equal.items() if v is not None]
+    if not pairs:
+        return " WHERE 1", ()
+    return " WHERE " + " AND ".join(f"{k} = ?" for k, _ in pairs), tuple(v for _, v in pairs)

@@ -2,7 +2,9 @@
 
 ``GET /`` serves a self-contained page (no CDN, no external script). ``GET /events`` is a
 server-sent event stream of every crane's state, ``rate`` times a second. ``GET /history``
-returns a crane's stored samples and verdicts between two times, for replay.
+returns a crane's stored samples and verdicts between two times, for replay (``station=`` picks
+another station of a fleet database). ``GET /fleet`` is every station's cranes with their
+latest stored verdicts (``/fleet.json`` the same as JSON).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from aiohttp import web
 from cranesense.store.database import SQLiteStore
 
 PAGE = "index.html"
+FLEET_PAGE = "fleet.html"
 
 
 def _clean(o: object) -> object:
@@ -39,6 +42,9 @@ def mount(
 ) -> None:
     """Add ``/``, ``/events`` and ``/history`` to an aiohttp application."""
     page = resources.files("cranesense.web.static").joinpath(PAGE).read_bytes()
+    fleet_page = resources.files("cranesense.web.static").joinpath(FLEET_PAGE).read_bytes()
+    # a fleet database holds many stations: replay this station's unless asked for another
+    own_station = getattr(store, "station", None) if getattr(store, "fleet_wide", False) else None
     closing = asyncio.Event()
 
     async def on_shutdown(app: web.Application) -> None:
@@ -71,12 +77,25 @@ def mount(
             end = float(request.query.get("to", "inf"))
         except (KeyError, ValueError):
             raise web.HTTPBadRequest(text="give crane=<id>, from=<unix s>, to=<unix s>") from None
-        samples = await asyncio.to_thread(store.samples, crane, start, end)
-        verdicts = await asyncio.to_thread(store.verdicts, crane, start - 1.0, end + 1.0)
+        station = request.query.get("station", own_station)
+        samples = await asyncio.to_thread(store.samples, crane, start, end, station)
+        verdicts = await asyncio.to_thread(store.verdicts, crane, start - 1.0, end + 1.0, station)
         body = json.dumps(_clean({"crane": crane, "samples": samples, "verdicts": verdicts}))
+        return web.Response(text=body, content_type="application/json")
+
+    async def fleet(request: web.Request) -> web.Response:
+        return web.Response(body=fleet_page, content_type="text/html", charset="utf-8")
+
+    async def fleet_json(request: web.Request) -> web.Response:
+        if store is None:
+            raise web.HTTPNotFound(text="no store")
+        cranes = await asyncio.to_thread(store.fleet)
+        body = json.dumps(_clean({"cranes": cranes}))
         return web.Response(text=body, content_type="application/json")
 
     app.on_shutdown.append(on_shutdown)
     app.router.add_get("/", index)
     app.router.add_get("/events", events)
     app.router.add_get("/history", history)
+    app.router.add_get("/fleet", fleet)
+    app.router.add_get("/fleet.json", fleet_json)
