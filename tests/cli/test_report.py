@@ -69,7 +69,8 @@ def test_report_from_a_service_database(runner, tmp_path):
     text = out.read_text()
     assert 'id="verdict">DANGER<' in text
     assert table5(text)["wheel_load_FL"] == pytest.approx(80e3 - 200.0 * 199)
-    assert len(figures_in(text)) == len(FIGURES)
+    # no carriage speeds or positions were stored: the paper's five figures only
+    assert set(figures_in(text)) == {key for key, _ in FIGURES} - {"figure-carriages"}
 
 
 def test_report_needs_one_source(runner, tmp_path):
