@@ -23,25 +23,10 @@ import numpy as np
 from cranesense.physics.simulation import nominal_wheel_loads_for, payload_mass, simulate
 from cranesense.safety import storm
 from cranesense.safety.storm_criteria import impacts
+from cranesense.scenario import storm_ramp
 from cranesense.spec import WHEELS, load_crane, load_scenario, parse_scenario
 
 CRANE = load_crane()
-
-
-def ramp(carriage: str, top: float, duration: float = 300.0, **sections) -> object:
-    direction = 0.0 if carriage == "trolley" else math.pi / 2
-    data = {
-        "name": f"ramp-{carriage}",
-        "duration": duration,
-        "output_rate": 20.0,
-        "payload": {"mass": 20000.0, "rope_length": 12.0},
-        "trolley": {"brake": True},
-        "gantry": {"brake": True},
-        "wind": {"mean_speed": [[0.0, 0.0], [duration, top]], "direction": direction},
-    }
-    for key, value in sections.items():
-        data[key] = {**data.get(key, {}), **value}
-    return parse_scenario(data)
 
 
 def onset(run, carriage: str) -> float:
@@ -63,7 +48,7 @@ def slide_table() -> None:
          {"track": {"adhesion_factor": 0.55}, "gantry": {"storm_pin": True}}),
     ]  # fmt: skip
     for label, carriage, top, sections in cases:
-        sc = ramp(carriage, top, **sections)
+        sc = storm_ramp(carriage, top, **sections)
         hoisted = payload_mass(CRANE, sc)
         factor = sc.track.adhesion_factor
         if carriage == "trolley":

@@ -10,25 +10,13 @@ import pytest
 from cranesense.physics.simulation import nominal_wheel_loads_for, payload_mass, simulate
 from cranesense.safety import storm
 from cranesense.safety.storm_criteria import impacts
-from cranesense.spec import WHEELS, SpecError, parse_scenario
+from cranesense.scenario import storm_ramp
+from cranesense.spec import WHEELS, SpecError
 from tests.physics.helpers import still_scenario
 
 
-def _ramp(carriage: str, top: float, duration: float = 200.0, **sections) -> object:
-    """Both carriages braked, a slow steady wind ramp 0 -> ``top`` along the carriage's rails."""
-    direction = 0.0 if carriage == "trolley" else math.pi / 2
-    data = {
-        "name": "ramp",
-        "duration": duration,
-        "output_rate": 20.0,
-        "payload": {"mass": 20000.0, "rope_length": 12.0},
-        "trolley": {"brake": True},
-        "gantry": {"brake": True},
-        "wind": {"mean_speed": [[0.0, 0.0], [duration, top]], "direction": direction},
-    }
-    for key, value in sections.items():
-        data[key] = {**data.get(key, {}), **value}
-    return parse_scenario(data)
+def _ramp(carriage: str, top: float, duration: float = 200.0, **sections):
+    return storm_ramp(carriage, top, duration, **sections)
 
 
 def _onset(run, carriage: str) -> float:

@@ -11,7 +11,7 @@ from cranesense.scenario.faults import (
     parse_faults,
 )
 from cranesense.scenario.files import scenario_toml
-from cranesense.scenario.ramps import ramp_scenario
+from cranesense.scenario.ramps import ramp_scenario, storm_ramp
 
 __all__ = [
     "FaultError",
@@ -21,4 +21,5 @@ __all__ = [
     "parse_faults",
     "ramp_scenario",
     "scenario_toml",
+    "storm_ramp",
 ]

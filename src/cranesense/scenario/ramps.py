@@ -5,6 +5,8 @@ SI units: m/s, N*m, kg, rad, s.
 
 from __future__ import annotations
 
+import math
+
 from cranesense.spec import Scenario, parse_scenario
 
 
@@ -49,3 +51,37 @@ def ramp_scenario(
         },
         source="ramp scenario",
     )
+
+
+def storm_ramp(
+    carriage: str,
+    top: float,
+    duration: float = 300.0,
+    payload_mass: float = 20000.0,
+    output_rate: float = 20.0,
+    **sections: dict,
+) -> Scenario:
+    """Both carriages on their brakes, a steady wind ramping 0 -> ``top`` along a carriage's
+    rails (the trolley's girder, ``x``, or the gantry's runway, ``y``) over ``duration``.
+
+    Slow enough that the load hangs in equilibrium: the slide onset of the brakes can be held
+    to its closed form. ``sections`` are merged into the scenario's tables (e.g.
+    ``track={"adhesion_factor": 0.55}``).
+    """
+    if carriage not in ("trolley", "gantry"):
+        raise ValueError(f"carriage must be 'trolley' or 'gantry', got {carriage!r}")
+    data: dict = {
+        "name": f"storm-ramp-{carriage}",
+        "duration": duration,
+        "output_rate": output_rate,
+        "payload": {"mass": payload_mass, "rope_length": 12.0},
+        "trolley": {"brake": True},
+        "gantry": {"brake": True},
+        "wind": {
+            "mean_speed": [[0.0, 0.0], [duration, top]],
+            "direction": 0.0 if carriage == "trolley" else math.pi / 2,
+        },
+    }
+    for key, value in sections.items():
+        data[key] = {**data.get(key, {}), **value}
+    return parse_scenario(data, source=data["name"])
