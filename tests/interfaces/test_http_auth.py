@@ -106,7 +106,9 @@ def test_users_file_holds_salted_hashes_only(tmp_path):
     add_user(f, "bob", "pw one")
     assert add_user(f, "alice", "pw two") is False
     text = f.read_text()
-    assert "pw" not in text and (f.stat().st_mode & 0o777) == 0o600
+    # the passwords hold a space, which base64 salts and hashes never do
+    assert "pw one" not in text and "pw two" not in text
+    assert (f.stat().st_mode & 0o777) == 0o600
     hashes = parse(text)
     assert hashes["alice"] != hashes["bob"]  # the same password, salted apart
     users = Users.load(f)
