@@ -10,6 +10,8 @@ hold up the verdicts.
 
 from __future__ import annotations
 
+import asyncio
+import concurrent.futures
 import threading
 from typing import Protocol
 
@@ -27,6 +29,43 @@ class VerdictSink(Protocol):
     async def start(self) -> None: ...
 
     async def stop(self) -> None: ...
+
+
+class ThreadedPublisher:
+    """A :class:`VerdictSink` whose work runs in a thread with its own event loop.
+
+    Subclasses set :attr:`thread_name` and implement ``_main`` (the thread's body), which sets
+    ``_loop`` and ``_stopping`` and resolves ``_ready`` once it serves (or fails: the starter
+    hears of it, rather than hang).
+    """
+
+    thread_name = "cranesense-publisher"
+
+    def __init__(self) -> None:
+        self.pending = Pending()
+        self._thread: threading.Thread | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._stopping: asyncio.Event | None = None
+        self._ready: concurrent.futures.Future = concurrent.futures.Future()
+
+    def offer(self, crane_id: int, verdict: dict) -> None:
+        self.pending.offer(crane_id, verdict)
+
+    def _main(self) -> None:
+        raise NotImplementedError
+
+    async def start(self) -> None:
+        """Start the thread; returns once it serves (raises what stopped it)."""
+        self._thread = threading.Thread(target=self._main, name=self.thread_name, daemon=True)
+        self._thread.start()
+        await asyncio.wrap_future(self._ready)
+
+    async def stop(self) -> None:
+        """Tell the thread's loop to stop and wait for the thread (at most 10 s)."""
+        if self._loop is not None and self._stopping is not None:
+            self._loop.call_soon_threadsafe(self._stopping.set)
+        if self._thread is not None:
+            await asyncio.to_thread(self._thread.join, 10.0)
 
 
 def collector(sinks: list):

@@ -21,18 +21,16 @@ path (``write_attribute_value``), each value only when it changed.
 from __future__ import annotations
 
 import asyncio
-import concurrent.futures
 import logging
 import math
 import socket
-import threading
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from importlib import resources
 from pathlib import Path
 from urllib.parse import urlparse
 
-from cranesense.interfaces import Pending
+from cranesense.interfaces import ThreadedPublisher
 from cranesense.interfaces.users import Users
 
 log = logging.getLogger("cranesense.opcua")
@@ -124,37 +122,20 @@ def parse_url(url: str) -> tuple[str, int]:
     return u.hostname, u.port
 
 
-class OpcUaServer:
+class OpcUaServer(ThreadedPublisher):
     """The OPC UA server as a :class:`~cranesense.interfaces.VerdictSink`."""
 
+    thread_name = "cranesense-opcua"
+
     def __init__(self, config: OpcUaConfig) -> None:
+        super().__init__()
         self.config = config
-        self.pending = Pending()
         self.url: str | None = None
         self.application_uri = f"urn:{socket.gethostname()}:cranesense"
         self.name = "opcua"
         self.counts = {"writes": 0}
-        self._thread: threading.Thread | None = None
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._stopping: asyncio.Event | None = None
-        self._ready: concurrent.futures.Future = concurrent.futures.Future()
         self._server = None
         self._cranes: dict[int, _Crane] = {}
-
-    def offer(self, crane_id: int, verdict: dict) -> None:
-        self.pending.offer(crane_id, verdict)
-
-    async def start(self) -> None:
-        """Start the server thread; returns once clients can connect (raises OpcUaError)."""
-        self._thread = threading.Thread(target=self._main, name="cranesense-opcua", daemon=True)
-        self._thread.start()
-        await asyncio.wrap_future(self._ready)
-
-    async def stop(self) -> None:
-        if self._loop is not None and self._stopping is not None:
-            self._loop.call_soon_threadsafe(self._stopping.set)
-        if self._thread is not None:
-            await asyncio.to_thread(self._thread.join, 10.0)
 
     # -- the server's thread ----------------------------------------------------------
 

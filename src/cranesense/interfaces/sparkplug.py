@@ -29,7 +29,6 @@ verdict and the node publishes the changes ``rate`` times a second.
 from __future__ import annotations
 
 import asyncio
-import concurrent.futures
 import contextlib
 import logging
 import math
@@ -42,7 +41,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import urlparse
 
-from cranesense.interfaces import Pending
+from cranesense.interfaces import ThreadedPublisher
 from cranesense.interfaces.proto import sparkplug_b_pb2 as pb
 
 log = logging.getLogger("cranesense.sparkplug")
@@ -139,15 +138,17 @@ def _valid_id(text: str, what: str) -> str:
     return text
 
 
-class SparkplugNode:
+class SparkplugNode(ThreadedPublisher):
     """The Sparkplug B edge node as a :class:`~cranesense.interfaces.VerdictSink`."""
 
+    thread_name = "cranesense-mqtt"  # stopping it publishes NDEATH and disconnects
+
     def __init__(self, config: SparkplugConfig) -> None:
+        super().__init__()
         self.config = config
         parse_url(config.url)
         _valid_id(config.group, "--mqtt-group")
         _valid_id(config.node, "--mqtt-node")
-        self.pending = Pending()
         self.name = "sparkplug"
         self.counts = dict.fromkeys(
             ("published", "buffered", "dropped", "connects", "rebirths", "bad_commands"), 0
@@ -158,30 +159,10 @@ class SparkplugNode:
         self._cranes: dict[int, dict] = {}  # crane -> {"values": {...}, "born": bool}
         self._buffer: deque[tuple[int, int, list]] = deque()
         self._client = None
-        self._thread: threading.Thread | None = None
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._stopping: asyncio.Event | None = None
-        self._ready: concurrent.futures.Future = concurrent.futures.Future()
-
-    def offer(self, crane_id: int, verdict: dict) -> None:
-        self.pending.offer(crane_id, verdict)
 
     def topic(self, kind: str, crane_id: int | None = None) -> str:
         t = f"{NAMESPACE}/{self.config.group}/{kind}/{self.config.node}"
         return t if crane_id is None else f"{t}/crane-{crane_id}"
-
-    async def start(self) -> None:
-        """Start the node's thread (it connects, and reconnects, on its own)."""
-        self._thread = threading.Thread(target=self._main, name="cranesense-mqtt", daemon=True)
-        self._thread.start()
-        await asyncio.wrap_future(self._ready)
-
-    async def stop(self) -> None:
-        """Publish NDEATH, disconnect and end the thread."""
-        if self._loop is not None and self._stopping is not None:
-            self._loop.call_soon_threadsafe(self._stopping.set)
-        if self._thread is not None:
-            await asyncio.to_thread(self._thread.join, 10.0)
 
     # -- bdSeq ------------------------------------------------------------------------
 
