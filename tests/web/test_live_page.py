@@ -6,57 +6,11 @@ import os
 import re
 import shutil
 import subprocess
-import time
-from pathlib import Path
-
-import pytest
 
 from tests.cli.test_serve import CLI, free_port, wait_http
+from tests.web.chromium import needs_browser, wait_for
 
-CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
-DRIVER = shutil.which("chromedriver") or "/usr/bin/chromedriver"
-HAVE_BROWSER = Path(CHROMIUM).exists() and Path(DRIVER).exists()
-
-pytestmark = pytest.mark.skipif(
-    not HAVE_BROWSER and not os.environ.get("CI"),
-    reason="Debian chromium and chromium-driver are not installed (CI installs them)",
-)
-
-
-@pytest.fixture
-def browser():
-    from selenium import webdriver
-    from selenium.webdriver.chrome.service import Service
-
-    opts = webdriver.ChromeOptions()
-    opts.binary_location = CHROMIUM
-    for flag in (
-        "--headless=new",
-        "--no-sandbox",
-        "--disable-gpu",
-        "--disable-quic",
-        "--no-first-run",
-        "--disable-background-networking",
-        "--disable-component-update",
-        "--disable-sync",
-        "--window-size=1400,1000",
-    ):
-        opts.add_argument(flag)
-    driver = webdriver.Chrome(service=Service(DRIVER), options=opts)
-    try:
-        yield driver
-    finally:
-        driver.quit()
-
-
-def wait_for(fn, timeout: float, what: str):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = fn()
-        if value:
-            return value
-        time.sleep(0.1)
-    raise AssertionError(f"timed out waiting for {what}")
+pytestmark = needs_browser
 
 
 def test_storm_gust_shows_danger_then_unknown(browser, tmp_path):

@@ -1,10 +1,11 @@
 """Routes of the live page: the page itself, the event stream, and stored history for replay.
 
-``GET /`` serves a self-contained page (no CDN, no external script). ``GET /events`` is a
-server-sent event stream of every crane's state, ``rate`` times a second. ``GET /history``
-returns a crane's stored samples and verdicts between two times, for replay (``station=`` picks
-another station of a fleet database). ``GET /fleet`` is every station's cranes with their
-latest stored verdicts (``/fleet.json`` the same as JSON).
+``GET /`` serves a self-contained page (no CDN, no external script): the plotting library it
+uses, uPlot (MIT, shipped in ``static/uplot/`` with its licence), is written into it here.
+``GET /events`` is a server-sent event stream of every crane's state, ``rate`` times a
+second. ``GET /history`` returns a crane's stored samples and verdicts between two times, for
+replay (``station=`` picks another station of a fleet database). ``GET /fleet`` is every
+station's cranes with their latest stored verdicts (``/fleet.json`` the same as JSON).
 """
 
 from __future__ import annotations
@@ -22,6 +23,30 @@ from cranesense.store.database import SQLiteStore
 
 PAGE = "index.html"
 FLEET_PAGE = "fleet.html"
+UPLOT_JS = "uplot/uPlot.iife.min.js"
+UPLOT_CSS = "uplot/uPlot.min.css"
+_CSS_MARK = "<!-- uPlot: css -->"
+_JS_MARK = "<!-- uPlot: js -->"
+
+
+def page() -> bytes:
+    """The live page with uPlot's script and style written in at their marks.
+
+    One file, so that the token check, which lets only ``/`` through without a token, serves
+    all the page needs before the operator has given one.
+    """
+    static = resources.files("cranesense.web.static")
+    html = static.joinpath(PAGE).read_text("utf-8")
+    css = static.joinpath(UPLOT_CSS).read_text("utf-8")
+    js = static.joinpath(UPLOT_JS).read_text("utf-8")
+    if "</script" in js.lower() or "</style" in css.lower():
+        raise RuntimeError("uPlot's files would end the page's <script> or <style> early")
+    for mark in (_CSS_MARK, _JS_MARK):
+        if html.count(mark) != 1:
+            raise RuntimeError(f"{PAGE} must hold the mark {mark!r} once")
+    html = html.replace(_CSS_MARK, f"<style>{css}</style>")
+    html = html.replace(_JS_MARK, f"<script>{js}</script>")
+    return html.encode("utf-8")
 
 
 def _clean(o: object) -> object:
@@ -41,7 +66,7 @@ def mount(
     rate: float = 10.0,
 ) -> None:
     """Add ``/``, ``/events`` and ``/history`` to an aiohttp application."""
-    page = resources.files("cranesense.web.static").joinpath(PAGE).read_bytes()
+    page_bytes = page()
     fleet_page = resources.files("cranesense.web.static").joinpath(FLEET_PAGE).read_bytes()
     # a fleet database holds many stations: replay this station's unless asked for another
     own_station = getattr(store, "station", None) if getattr(store, "fleet_wide", False) else None
@@ -51,7 +76,7 @@ def mount(
         closing.set()  # end the event streams so the server can stop at once
 
     async def index(request: web.Request) -> web.Response:
-        return web.Response(body=page, content_type="text/html", charset="utf-8")
+        return web.Response(body=page_bytes, content_type="text/html", charset="utf-8")
 
     async def events(request: web.Request) -> web.StreamResponse:
         response = web.StreamResponse(
