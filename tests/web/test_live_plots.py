@@ -179,6 +179,18 @@ def test_plots_name_every_wheel_and_limit_and_the_card_shows_advice(browser, fee
         "return ['plot-wind','plot-loads','plot-offsets','plot-swing','plot-corners']"
         ".every(id => document.querySelector('#' + id + ' canvas').width > 100)"
     )
+    # another window width (one column instead of three): the plots follow their boxes
+    width = (
+        "const b = document.getElementById('plot-wind');"
+        "return [b.querySelector('.uplot').offsetWidth, b.clientWidth]"
+    )
+    before, _ = browser.execute_script(width)
+    browser.set_window_size(800, 1000)
+    wait_for(
+        lambda: (lambda w: w[0] != before and abs(w[0] - w[1]) <= 2)(browser.execute_script(width)),
+        10,
+        "the plots to take their boxes' new width",
+    )
     advice, stop = browser.execute_script(
         "const c = document.getElementById('card-3');"
         "return [c.querySelector('.advice').textContent, c.querySelector('.stop').textContent]"
