@@ -138,15 +138,45 @@ def test_storm_gust_reaches_opcua_and_sparkplug_through_a_broker_restart(
         bdseq = metric_values(after[0][1], {})["bdSeq"]
         first = metric_values(subscriber.of("NBIRTH")[0][1], {})["bdSeq"]
         assert first == 0 and bdseq > first  # one up per CONNECT, the failed tries too
+        # the publishers run in processes of their own, which must not outlive the service
+        children = _children(serve.pid)
+        assert len(children) == 2, children
+        assert counter(metrics, "cranesense_opcua_writes_total") > 0  # counts from a child
         os.kill(serve.pid, signal.SIGKILL)
         serve.wait(10)
         death = subscriber.wait(lambda: subscriber.of("NDEATH"), 30, "NDEATH (the Will)")
         assert metric_values(death[-1][1], {})["bdSeq"] == bdseq
+        deadline = time.monotonic() + 10
+        while any(_alive(p) for p in children) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not any(_alive(p) for p in children), "a publisher outlived the service"
     finally:
         for p in (emulator, serve):
             if p is not None and p.poll() is None:
                 p.kill()
                 p.wait(10)
+
+
+def _children(pid: int) -> list[int]:
+    """The service's publisher processes."""
+    text = open(f"/proc/{pid}/task/{pid}/children").read()
+    kids = [int(c) for c in text.split()]
+    return [k for k in kids if b"cranesense.interfaces.process" in _cmdline(k)]
+
+
+def _cmdline(pid: int) -> bytes:
+    try:
+        return open(f"/proc/{pid}/cmdline", "rb").read()
+    except FileNotFoundError:
+        return b""
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0]
+    except FileNotFoundError:
+        return False
+    return state != "Z"  # a zombie has exited (its parent, killed, cannot reap it)
 
 
 async def _opcua_until_danger(port, cert, key, broker, subscriber):

@@ -410,7 +410,8 @@ async def _run(
     sinks: list[VerdictSink] = (),
     tokens: frozenset[bytes] | None = None,
 ) -> None:
-    from cranesense.interfaces.opcua import OpcUaError
+    from cranesense.interfaces import PublisherError
+    from cranesense.interfaces.process import PublisherProcess
 
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s: %(message)s")
     service = CraneService(estimator, crane, store, config, advisor=advisor)
@@ -420,6 +421,8 @@ async def _run(
         service.add_routes(lambda app: protect(app, tokens))
     service.metrics.registry.register(StoreCollector(store))
     service.add_routes(lambda app: live.mount(app, service.snapshot, store))
+    # each publisher in a process of its own: its Python work must not hold our GIL
+    sinks = [PublisherProcess(sink) for sink in sinks]
     for sink in sinks:
         service.add_sink(sink)
     if sinks:
@@ -428,8 +431,8 @@ async def _run(
         service.metrics.registry.register(collector(sinks))
     try:
         await service.start()
-    except OpcUaError as exc:
-        fail(str(exc))
+    except PublisherError as exc:
+        fail(str(exc))  # a publisher process already started sees us gone and ends
     except OSError as exc:
         fail(
             f"cannot listen on {config.listen[0]}:{config.listen[1]} or "

@@ -5,7 +5,9 @@ Each publisher is a :class:`VerdictSink`: the service hands it every verdict wit
 :meth:`~VerdictSink.offer`, which only notes the verdict (no I/O, no await); the publisher's
 own thread, with its own event loop, sends the noted verdicts at its configured rate. The
 verdict path thus never waits for a network peer, and a slow client or a dead broker cannot
-hold up the verdicts.
+hold up the verdicts. ``cranesense serve`` runs each publisher in a process of its own
+(:class:`cranesense.interfaces.process.PublisherProcess`), so that its Python work does not
+hold the service's GIL either.
 """
 
 from __future__ import annotations
@@ -17,6 +19,10 @@ from typing import Protocol
 
 SEVERITY = {"SAFE": 0, "WARNING": 1, "DANGER": 2, "UNKNOWN": 3}
 """Verdicts by severity; UNKNOWN ranks above DANGER (never read a crane without data as safe)."""
+
+
+class PublisherError(RuntimeError):
+    """A publisher could not start (a one-line message for the user)."""
 
 
 class VerdictSink(Protocol):

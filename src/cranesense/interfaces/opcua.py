@@ -30,7 +30,7 @@ from importlib import resources
 from pathlib import Path
 from urllib.parse import urlparse
 
-from cranesense.interfaces import ThreadedPublisher
+from cranesense.interfaces import PublisherError, ThreadedPublisher
 from cranesense.interfaces.users import Users
 
 log = logging.getLogger("cranesense.opcua")
@@ -77,7 +77,7 @@ SPEED_LIMITS: tuple[str, ...] = (
 SPEED_LIMIT_FLAGS: tuple[str, ...] = ("SpeedLimitEnabledDirPlus", "SpeedLimitEnabledDirMinus")
 
 
-class OpcUaError(RuntimeError):
+class OpcUaError(PublisherError):
     """The server could not start (a one-line message for the user)."""
 
 
