@@ -12,7 +12,13 @@ from asyncua.crypto.security_policies import (
     SecurityPolicyBasic256Sha256,
 )
 
-from cranesense.interfaces.opcua import NAMESPACE, VERDICTS, OpcUaConfig, OpcUaServer
+from cranesense.interfaces.opcua import (
+    NAMESPACE,
+    VERDICTS,
+    CraneInfo,
+    OpcUaConfig,
+    OpcUaServer,
+)
 from cranesense.interfaces.users import Users, hash_password
 from tests.interfaces.conftest import make_client_certificate
 
@@ -44,7 +50,10 @@ def server(tmp_path_factory):
     cert, key = make_client_certificate(trust, "scada", CLIENT_URI)
     stranger = make_client_certificate(other, "stranger", CLIENT_URI)
     users = Users({"operator": hash_password("right horse battery")})
-    srv = OpcUaServer(OpcUaConfig("opc.tcp://127.0.0.1:0", users, trust, d / "pki", rate=20.0))
+    info = CraneInfo("hydropower-150t", "150 t dam crane", 0.5, 0.4, "station-a")
+    srv = OpcUaServer(
+        OpcUaConfig("opc.tcp://127.0.0.1:0", users, trust, d / "pki", rate=20.0, crane=info)
+    )
     asyncio.run(srv.start())
     srv.offer(3, verdict("SAFE"))
     try:
@@ -182,3 +191,61 @@ def test_wrong_password_is_refused(server):
                     pass
 
     asyncio.run(run())
+
+
+def test_identification_and_the_gantry_axis_speed_limits(server):
+    srv, good, _ = server
+
+    async def run():
+        c = await secure(client(srv.url, good), good)
+        async with c:
+            ns, crane = await crane_node(c, 3)
+            rob, di = await c.get_namespace_index(ROBOTICS), await c.get_namespace_index(DI)
+            ch = await c.get_namespace_index(CRANES)
+            ident = await crane.get_child(f"{di}:Identification")
+
+            async def read(parent, name):
+                value = await (await parent.get_child(f"{di}:{name}")).read_value()
+                return getattr(value, "Text", value)  # LocalizedText or String
+
+            assert await read(ident, "Model") == "hydropower-150t"  # from the crane spec
+            assert await read(ident, "ProductInstanceUri") == (
+                "urn:cranesense:station-a:hydropower-150t:crane-3"
+            )
+            assert (await read(ident, "Manufacturer")).startswith("not given")
+            assert (await read(ident, "SerialNumber")).startswith("not given")
+            assert await read(ident, "AssetId") == "3"
+            device = await crane.get_child([f"{rob}:MotionDevices", f"{ns}:Crane"])
+            assert (await read(device, "SerialNumber")).endswith("crane id 3)")
+            axes = [f"{rob}:MotionDevices", f"{ns}:Crane", f"{rob}:Axes"]
+
+            async def param(axis, name):
+                node = await crane.get_child([*axes, f"{ns}:{axis}", f"{di}:ParameterSet"])
+                return await (await node.get_child(f"{ch}:{name}")).read_value()
+
+            assert await param("Trolley", "RatedSpeed") == 0.5
+            assert await param("Gantry", "RatedSpeed") == 0.4
+
+            async def until(fn, what):
+                deadline = time.monotonic() + 10
+                while not await fn():
+                    assert time.monotonic() < deadline, what
+                    await asyncio.sleep(0.05)
+
+            # gantry torque allowed: no gantry limit beyond its rated speed
+            srv.offer(3, verdict("SAFE", speed=0.3) | {"advice": {"max_speed": 0.3,
+                      "max_gantry_torque": 40_000.0, "stop_recommended": False}})  # fmt: skip
+            await until(lambda: _is(param("Trolley", "SpeedLimitDirPlus"), 0.3), "trolley 0.3")
+            assert await param("Gantry", "SpeedLimitDirMinus") == 0.4
+            assert await param("Gantry", "SpeedLimitEnabledDirPlus") is False
+            # stop recommended: both axes limited to 0
+            srv.offer(3, verdict("DANGER", speed=0.0))
+            await until(lambda: _is(param("Gantry", "SpeedLimitDirPlus"), 0.0), "gantry 0")
+            assert await param("Gantry", "SpeedLimitEnabledDirMinus") is True
+            assert await param("Trolley", "SpeedLimitDirMinus") == 0.0
+
+    asyncio.run(run())
+
+
+async def _is(read, expected) -> bool:
+    return await read == expected

@@ -266,6 +266,7 @@ def serve(
                 opcua_insecure,
                 data_dir,
                 publish_rate,
+                crane,
             )
         )
     elif opcua_users or opcua_trust or opcua_insecure or opcua_cert or opcua_key:
@@ -347,8 +348,8 @@ def _tokens(path: Path | None, http: tuple[str, int]) -> frozenset[bytes] | None
         fail(str(exc))
 
 
-def _opcua(url, users, trust, cert, key, insecure, data_dir, rate) -> VerdictSink:
-    from cranesense.interfaces.opcua import OpcUaConfig, OpcUaServer, parse_url
+def _opcua(url, users, trust, cert, key, insecure, data_dir, rate, crane) -> VerdictSink:
+    from cranesense.interfaces.opcua import CraneInfo, OpcUaConfig, OpcUaServer, parse_url
     from cranesense.interfaces.users import Users, UsersError
 
     try:
@@ -376,7 +377,11 @@ def _opcua(url, users, trust, cert, key, insecure, data_dir, rate) -> VerdictSin
         fail(f"--opcua-users {exc}")
     if not known.hashes:
         fail(f"--opcua-users {users}: no user in the file")
-    return OpcUaServer(OpcUaConfig(url, known, trust, data_dir / "pki", cert, key, insecure, rate))
+    with user_errors():
+        info = CraneInfo.of(load_crane(crane))  # identification and rated speeds
+    return OpcUaServer(
+        OpcUaConfig(url, known, trust, data_dir / "pki", cert, key, insecure, rate, info)
+    )
 
 
 def _sparkplug(url, credentials, group, node, ca, buffer, data_dir, rate) -> VerdictSink:

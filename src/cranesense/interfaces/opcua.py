@@ -6,7 +6,12 @@ object ``Crane <id>`` under Objects, with a ``CraneMotionDeviceType`` holding th
 gantry travel axes (``CraneAxisType``); what OPC 40020 lacks (the verdict, its reasons, the
 wheel loads, wind, offsets and the advice) sits on the same object in the cranesense
 namespace. The advised largest trolley speed is also written to the trolley axis' speed-limit
-variables. The browse tree is in docs/interfaces.md.
+variables; the advice has no gantry speed, so the gantry axis' limits are 0 where the advice
+lets the gantry not move (stop recommended, or no gantry torque holds) and its rated speed,
+not enabled, otherwise. Each crane's Identification carries the crane spec's model and
+description, a ProductInstanceUri made from the station and the crane id, and marked
+``not given`` values where the spec has none (:meth:`CraneInfo.identification`). The browse
+tree is in docs/interfaces.md.
 
 Secure by default: only Sign&Encrypt endpoints (Basic256Sha256, Aes128-Sha256-RsaOaep,
 Aes256-Sha256-RsaPss), client certificates checked against a trust folder, user names with
@@ -24,7 +29,7 @@ import asyncio
 import logging
 import math
 import socket
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from importlib import resources
 from pathlib import Path
@@ -75,6 +80,46 @@ SPEED_LIMITS: tuple[str, ...] = (
 )
 """The trolley axis' OPC 40020 speed-limit variables that carry the advised largest speed."""
 SPEED_LIMIT_FLAGS: tuple[str, ...] = ("SpeedLimitEnabledDirPlus", "SpeedLimitEnabledDirMinus")
+LOCALIZED = frozenset({"Manufacturer", "Model", "ComponentName"})
+"""Identification properties whose type is LocalizedText (the others are String)."""
+
+
+@dataclass(frozen=True)
+class CraneInfo:
+    """What the crane spec tells about the cranes served (identification, rated speeds).
+
+    Parameters
+    ----------
+    name, description
+        The crane spec's name and description (every crane id shares the spec).
+    trolley_speed, gantry_speed
+        Rated travel speeds [m/s].
+    station
+        The host the service runs on, part of each crane's ProductInstanceUri.
+    """
+
+    name: str = "unknown"
+    description: str = ""
+    trolley_speed: float | None = None
+    gantry_speed: float | None = None
+    station: str = field(default_factory=socket.gethostname)
+
+    @classmethod
+    def of(cls, spec) -> CraneInfo:
+        """From a :class:`~cranesense.spec.CraneSpec`."""
+        return cls(spec.name, spec.description, spec.trolley.max_speed, spec.gantry.max_speed)
+
+    def identification(self, cid: int) -> dict[str, str]:
+        """Crane `cid`'s OPC 40001-1 identification values; those the crane spec lacks are
+        marked ``not given`` (see docs/interfaces.md)."""
+        return {
+            "Manufacturer": f"not given (crane spec {self.name!r} names none)",
+            "Model": self.name,
+            "SerialNumber": f"not given (cranesense crane id {cid})",
+            "ProductInstanceUri": f"urn:cranesense:{self.station}:{self.name}:crane-{cid}",
+            "AssetId": str(cid),
+            "ComponentName": self.description or self.name,
+        }
 
 
 class OpcUaError(PublisherError):
@@ -102,6 +147,8 @@ class OpcUaConfig:
         machine only.
     rate
         How often the values are written [Hz].
+    crane
+        The crane spec's identification and rated speeds.
     """
 
     url: str
@@ -112,6 +159,7 @@ class OpcUaConfig:
     private_key: Path | None = None
     insecure: bool = False
     rate: float = 10.0
+    crane: CraneInfo = CraneInfo()
 
 
 def parse_url(url: str) -> tuple[str, int]:
@@ -190,8 +238,14 @@ class OpcUaServer(ThreadedPublisher):
         await server.set_application_uri(self.application_uri)
         server.set_endpoint(cfg.url)
         cert, key = await self._certificate()
-        await server.load_certificate(str(cert))
-        await server.load_private_key(str(key))
+        try:
+            await server.load_certificate(str(cert))
+        except (OSError, ValueError) as exc:
+            raise OpcUaError(f"--opcua-cert {cert}: {_first_line(exc)}") from None
+        try:
+            await server.load_private_key(str(key))
+        except (OSError, ValueError, TypeError) as exc:
+            raise OpcUaError(f"--opcua-key {key}: {_first_line(exc)}") from None
         P = ua.SecurityPolicyType
         policies = [
             P.Basic256Sha256_SignAndEncrypt,
@@ -301,11 +355,22 @@ class OpcUaServer(ThreadedPublisher):
                 ua.NodeId(CRANE_AXIS_TYPE, ch),
                 instantiate_optional=True,
             )
+        info = self.config.crane
+        await self._identify(system, device, info.identification(cid))
         trolley = await axes["Trolley"].get_child(f"{di}:ParameterSet")
+        gantry = await axes["Gantry"].get_child(f"{di}:ParameterSet")
         limits = [(await trolley.get_child(f"{ch}:{n}")).nodeid for n in SPEED_LIMITS]
         flags = [(await trolley.get_child(f"{ch}:{n}")).nodeid for n in SPEED_LIMIT_FLAGS]
         flags.append(global_limit.nodeid)
-        for nodeid in (*limits, *flags):
+        gantry_limits = [(await gantry.get_child(f"{ch}:{n}")).nodeid for n in SPEED_LIMITS]
+        gantry_flags = [(await gantry.get_child(f"{ch}:{n}")).nodeid for n in SPEED_LIMIT_FLAGS]
+        for params, rated in ((trolley, info.trolley_speed), (gantry, info.gantry_speed)):
+            if rated is not None:
+                node = await params.get_child(f"{ch}:RatedSpeed")
+                await node.write_value(
+                    ua.DataValue(ua.Variant(float(rated), ua.VariantType.Double))
+                )
+        for nodeid in (*limits, *flags, *gantry_limits, *gantry_flags):
             # the model lets clients write the setpoints: here cranesense is the one that does
             node = server.get_node(nodeid)
             for attr in (ua.AttributeIds.AccessLevel, ua.AttributeIds.UserAccessLevel):
@@ -341,14 +406,46 @@ class OpcUaServer(ThreadedPublisher):
         for name, _, unit in DOUBLES:
             await var(name, math.nan, ua.VariantType.Double, unit)
         await var("StopRecommended", False, ua.VariantType.Boolean)
-        return _Crane(server, own, limits, flags)
+        gantry = (gantry_limits, gantry_flags, info.gantry_speed)
+        return _Crane(server, own, limits, flags, gantry)
+
+    async def _identify(self, system, device, values: dict[str, str]) -> None:
+        """Write the identification to the crane's Identification (adding the optional
+        properties) and to its motion device's Manufacturer and SerialNumber."""
+        from asyncua import ua
+
+        di, ns = self._di, self._ns
+        ident = await system.get_child(f"{di}:Identification")
+        have = {(await c.read_browse_name()).Name: c for c in await ident.get_children()}
+        for name, value in values.items():
+            variant = ua.Variant(
+                ua.LocalizedText(value) if name in LOCALIZED else value,
+                ua.VariantType.LocalizedText if name in LOCALIZED else ua.VariantType.String,
+            )
+            if name in have:
+                await have[name].write_value(ua.DataValue(variant))
+            else:
+                sid = system.nodeid.Identifier
+                await ident.add_property(
+                    ua.NodeId(f"{sid}.Identification.{name}", ns),
+                    ua.QualifiedName(name, di),
+                    variant,
+                )
+        for parent in (device, await device.get_child(f"{di}:Identification")):
+            for name in ("Manufacturer", "SerialNumber"):
+                node = await parent.get_child(f"{di}:{name}")
+                text = values[name]
+                dtype = await node.read_data_type()
+                value = ua.LocalizedText(text) if dtype == ua.NodeId(21) else text
+                await node.write_value(value)
 
 
 class _Crane:
     """One crane's nodes and the values last written to them (each written when it changes)."""
 
-    def __init__(self, server, own: dict, limits: list, flags: list) -> None:
+    def __init__(self, server, own: dict, limits: list, flags: list, gantry: tuple) -> None:
         self.server, self.own, self.limits, self.flags = server, own, limits, flags
+        self.gantry_limits, self.gantry_flags, self.gantry_rated = gantry
         self.last: dict = {}
 
     async def write(self, v: dict) -> int:
@@ -369,8 +466,20 @@ class _Crane:
             values.append((self.own[name], math.nan if x is None else float(x), T.Double))
         speed = advice.get("max_speed")
         speed = math.nan if speed is None or v["verdict"] == "UNKNOWN" else float(speed)
+        torque = advice.get("max_gantry_torque")
+        if v["verdict"] == "UNKNOWN" or (torque is None and not advice.get("stop_recommended")):
+            gantry, limited = math.nan, False
+        elif advice.get("stop_recommended") or (torque is not None and torque <= 0.0):
+            gantry, limited = 0.0, True
+        else:
+            rated = self.gantry_rated
+            gantry, limited = (math.nan if rated is None else float(rated)), False
         values += [(n, speed, T.Double) for n in self.limits]
         values += [(n, math.isfinite(speed), T.Boolean) for n in self.flags]
+        # the advice has no gantry speed (max_speed is the trolley's stop): the gantry is
+        # limited to 0 where the advice lets it not move, else left at its rated speed
+        values += [(n, s, T.Double) for n, s in zip(self.gantry_limits, [gantry] * 4, strict=True)]
+        values += [(n, limited, T.Boolean) for n in self.gantry_flags]
         n = 0
         for node, value, vtype in values:
             if self.last.get(node) == value and not _nan(value):
@@ -389,6 +498,11 @@ class _Crane:
             await self.server.write_attribute_value(node, dv)
             n += 1
         return n
+
+
+def _first_line(exc: BaseException) -> str:
+    text = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
+    return text.strip().splitlines()[0].split(". See ")[0]
 
 
 def _nan(x: object) -> bool:
