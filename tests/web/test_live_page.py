@@ -171,3 +171,74 @@ def test_paper_hazard_shows_a_runaway_card(browser, tmp_path):
             emulator.kill()
         serve.terminate()
         serve.wait(20)
+
+
+def test_token_form_refuses_a_wrong_token_and_the_right_one_shows_live_data(browser, tmp_path):
+    token = "right-token-for-the-page-0123456789"
+    (tmp_path / "tokens").write_text(token + "\n")
+    udp, web = free_port(), free_port(__import__("socket").SOCK_STREAM)
+    serve = subprocess.Popen(
+        [
+            *CLI, "serve", "--model", "gaps", "--db", str(tmp_path / "live.db"),
+            "--listen", f"127.0.0.1:{udp}", "--http", f"127.0.0.1:{web}",
+            "--stale-periods", "30", "--http-tokens", str(tmp_path / "tokens"),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )  # fmt: skip
+    emulator = None
+    try:
+        base = f"http://127.0.0.1:{web}"
+        _wait_token_http(base + "/health", token, serve)
+        emulator = subprocess.Popen(
+            [*CLI, "emulate", "storm-gust", "--to", f"127.0.0.1:{udp}", "--crane-id", "9"],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        browser.get(base + "/")
+        form = browser.find_element("id", "login")
+        wait_for(form.is_displayed, 20, "the token form")
+        status = browser.find_element("id", "status")
+        assert status.text == "token needed"
+        assert not browser.find_elements("id", "card-9")  # no data without a token
+        field = browser.find_element("id", "token")
+        field.send_keys("a-wrong-token-0123456789")
+        browser.find_element("id", "token-go").click()
+        state = browser.find_element("id", "login-state")
+        wait_for(lambda: state.text == "token refused" and form.is_displayed(), 20, "refusal")
+        assert not browser.find_elements("id", "card-9")
+        field.clear()
+        field.send_keys(token)
+        browser.find_element("id", "token-go").click()
+        card = wait_for(lambda: browser.find_elements("id", "card-9"), 60, "the crane's card")[0]
+        wait_for(lambda: status.text == "live", 10, "live")
+        assert not form.is_displayed()
+        assert card.get_attribute("data-verdict") in ("SAFE", "WARNING", "DANGER")
+        points = wait_for(
+            lambda: browser.execute_script("return window.cranesense.series[9].length") > 5,
+            30,
+            "points in the plots",
+        )
+        assert points
+    finally:
+        if emulator is not None and emulator.poll() is None:
+            emulator.kill()
+        serve.terminate()
+        serve.wait(20)
+
+
+def _wait_token_http(url: str, token: str, proc: subprocess.Popen, timeout: float = 120.0) -> None:
+    import urllib.request
+
+    deadline = time.monotonic() + timeout
+    req = urllib.request.Request(url, headers={"Authorization": f"Bearer {token}"})
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise AssertionError(f"service exited: {proc.stderr.read()}")
+        try:
+            urllib.request.urlopen(req, timeout=2).close()
+            return
+        except OSError:
+            time.sleep(0.2)
+    raise AssertionError("service did not come up")

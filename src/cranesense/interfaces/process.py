@@ -289,7 +289,7 @@ class PublisherProcess:
             self._ready.set_exception(
                 PublisherError(f"the {self.name} publisher process ended at start (code {code})")
             )
-        elif not self._stopping:
+        elif not self._stopping and self._ready.exception() is None:
             log.error("the %s publisher process ended (code %s)", self.name, code)
         if not self._stopped.done():
             self._stopped.set_result(None)

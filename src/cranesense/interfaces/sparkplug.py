@@ -23,7 +23,9 @@ Why a thin layer on aiomqtt rather than pysparkplug 0.6.1: that library register
 QoS 0 and restarts ``bdSeq`` at every start, both against the specification.
 
 The node runs in its own thread and event loop; :meth:`SparkplugNode.offer` only notes the
-verdict and the node publishes the changes ``rate`` times a second.
+verdict and the node publishes the changes ``rate`` times a second. ``start()`` returns after
+the first connection attempt: a broker that refuses the log-in is a :class:`SparkplugError`;
+a broker that cannot be reached is logged and tried again while the service runs.
 """
 
 from __future__ import annotations
@@ -41,7 +43,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import urlparse
 
-from cranesense.interfaces import ThreadedPublisher
+from cranesense.interfaces import PublisherError, ThreadedPublisher
 from cranesense.interfaces.proto import sparkplug_b_pb2 as pb
 
 log = logging.getLogger("cranesense.sparkplug")
@@ -76,8 +78,15 @@ UNITS = {
     "advice/max_gantry_torque": "N*m",
     "advice/max_speed": "m/s",
 }
+REFUSED = frozenset({4, 5, 134, 135})
+"""CONNACK codes of a refused log-in (MQTT 3.1.1: bad user name or password, not authorized;
+MQTT 5: the same)."""
 REASON_SEPARATOR = "; "
 """``reasons`` and ``criteria`` are one string each, the items joined by this."""
+
+
+class SparkplugError(PublisherError):
+    """The edge node could not start (a one-line message for the user)."""
 
 
 @dataclass(frozen=True)
@@ -200,7 +209,6 @@ class SparkplugNode(ThreadedPublisher):
     async def _run(self) -> None:
         self._loop = asyncio.get_running_loop()
         self._stopping = asyncio.Event()
-        self._ready.set_result(None)
         ticker = asyncio.create_task(self._tick_loop())
         try:
             await self._connect_loop()
@@ -237,6 +245,8 @@ class SparkplugNode(ThreadedPublisher):
             )
             try:
                 async with client:
+                    if not self._ready.done():
+                        self._ready.set_result(None)
                     self.bdseq = bdseq
                     self.counts["connects"] += 1
                     delay = 0.5
@@ -264,6 +274,12 @@ class SparkplugNode(ThreadedPublisher):
             except aiomqtt.MqttError as exc:
                 self._client = None
                 self.connected.clear()
+                code = getattr(getattr(exc, "rc", None), "value", getattr(exc, "rc", None))
+                if not self._ready.done() and code in REFUSED:
+                    # a log-in the broker refuses will not get better by trying again
+                    raise SparkplugError(f"--mqtt {cfg.url}: the broker refused: {exc}") from None
+                if not self._ready.done():
+                    self._ready.set_result(None)  # the broker is away: serve, and keep trying
                 log.warning("MQTT %s: %s; again in %.1f s", cfg.url, exc, delay)
                 with contextlib.suppress(TimeoutError):
                     await asyncio.wait_for(self._stopping.wait(), delay)
