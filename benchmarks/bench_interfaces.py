@@ -124,6 +124,8 @@ async def _scada(port, cert, key, cranes, counts, ready) -> None:
                     break
                 except ua.UaStatusCodeError:
                     await asyncio.sleep(0.2)
+            if cid % 10 == 0:
+                print(f"SCADA: {cid} cranes found", file=sys.stderr, flush=True)
         await sub.subscribe_data_change(nodes)
         print("ready", flush=True)
         ready.set()
@@ -233,7 +235,10 @@ def run(
         if line != "ready":
             raise SystemExit(f"the SCADA did not subscribe: {(folder / 'plant.log').read_text()}")
         if time.monotonic() - start > WARM_UP - 1.0:
-            raise SystemExit(f"the SCADA took longer than the {WARM_UP:g} s warm-up to subscribe")
+            raise SystemExit(
+                f"the SCADA took longer than the {WARM_UP:g} s warm-up to subscribe: "
+                + (folder / "plant.log").read_text()[-2000:]
+            )
     time.sleep(max(0.0, start + WARM_UP - time.monotonic()))
 
     def snapshot() -> dict:
@@ -290,6 +295,10 @@ def run(
         "judged": judged,
         "window": wall,
         "cpu": {k: (after["cpu"][k] - before["cpu"][k]) / wall for k in after["cpu"]},
+        # the service's own cost, which other load on the cores does not change much
+        "ms_per_1000": 1e6
+        * (after["cpu"]["service"] - before["cpu"]["service"])
+        / max(after["health"]["accepted"] - before["health"]["accepted"], 1),
         "busy": busy,
     }
     if client is not None:
@@ -350,7 +359,7 @@ def gil_summary(pid: int, raw: Path, top: int = 8) -> str:
     what = "publisher" if b"cranesense.interfaces.process" in cmd else "service"
     lines = [f"  py-spy {what} {pid}: {total} samples holding the GIL (200 Hz)"]
     for name, n in sorted(threads.items(), key=lambda kv: -kv[1]):
-        lines.append(f"    thread {name}: {n / max(total, 1):.0%}")
+        lines.append(f"    {name}: {n / max(total, 1):.0%}")
     for name, n in sorted(funcs.items(), key=lambda kv: -kv[1])[:top]:
         lines.append(f"    {n / max(total, 1):5.1%} {name}")
     return "\n".join(lines)
@@ -364,7 +373,8 @@ def report(name: str, r: dict) -> None:
         f"over the last {r['window']:.0f} s: verdict latency p50 {r['p50_ms']:.2f} ms, p99 "
         f"{r['p99_ms']:.2f} ms ({'within' if r['p99_ms'] <= 20 else 'ABOVE'} 20 ms), "
         f"{r['over_20ms']:.2%} of {r['judged']:,} verdicts above 20 ms; CPU (of one core): "
-        f"{cpu}; cores busy {r['busy']:.0%}; load average {loadavg()}"
+        f"{cpu}; the service's CPU per 1,000 datagrams {r['ms_per_1000']:.0f} ms; cores busy "
+        f"{r['busy']:.0%}; load average {loadavg()}"
     )
 
 
@@ -377,6 +387,7 @@ def main() -> None:
     ap.add_argument(
         "--py-spy", action="store_true", help="Sample who holds the service's GIL (py-spy)."
     )
+    ap.add_argument("--skip-off", action="store_true", help="Only the run with them on.")
     ap.add_argument("--warm-up", type=float, default=WARM_UP, help="Seconds before measuring.")
     args = ap.parse_args()
     globals()["WARM_UP"] = args.warm_up
@@ -389,11 +400,12 @@ def main() -> None:
     print(f"machine: {os.cpu_count()} cores, load average {loadavg()}; model {args.model}")
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
-        base = Service(args.model, folder)
-        try:
-            report("interfaces off", run(base, folder, args.cranes, args.seconds))
-        finally:
-            base.stop()
+        if not args.skip_off:
+            base = Service(args.model, folder)
+            try:
+                report("interfaces off", run(base, folder, args.cranes, args.seconds))
+            finally:
+                base.stop()
         broker = Broker(folder)
         broker.start()
         os.environ["BENCH_BROKER_PID"] = str(broker.proc.pid)
