@@ -266,6 +266,7 @@ def serve(
                 opcua_insecure,
                 data_dir,
                 publish_rate,
+                crane,
             )
         )
     elif opcua_users or opcua_trust or opcua_insecure or opcua_cert or opcua_key:
@@ -347,8 +348,8 @@ def _tokens(path: Path | None, http: tuple[str, int]) -> frozenset[bytes] | None
         fail(str(exc))
 
 
-def _opcua(url, users, trust, cert, key, insecure, data_dir, rate) -> VerdictSink:
-    from cranesense.interfaces.opcua import OpcUaConfig, OpcUaServer, parse_url
+def _opcua(url, users, trust, cert, key, insecure, data_dir, rate, crane) -> VerdictSink:
+    from cranesense.interfaces.opcua import CraneInfo, OpcUaConfig, OpcUaServer, parse_url
     from cranesense.interfaces.users import Users, UsersError
 
     try:
@@ -376,7 +377,11 @@ def _opcua(url, users, trust, cert, key, insecure, data_dir, rate) -> VerdictSin
         fail(f"--opcua-users {exc}")
     if not known.hashes:
         fail(f"--opcua-users {users}: no user in the file")
-    return OpcUaServer(OpcUaConfig(url, known, trust, data_dir / "pki", cert, key, insecure, rate))
+    with user_errors():
+        info = CraneInfo.of(load_crane(crane))  # identification and rated speeds
+    return OpcUaServer(
+        OpcUaConfig(url, known, trust, data_dir / "pki", cert, key, insecure, rate, info)
+    )
 
 
 def _sparkplug(url, credentials, group, node, ca, buffer, data_dir, rate) -> VerdictSink:
@@ -410,7 +415,8 @@ async def _run(
     sinks: list[VerdictSink] = (),
     tokens: frozenset[bytes] | None = None,
 ) -> None:
-    from cranesense.interfaces.opcua import OpcUaError
+    from cranesense.interfaces import PublisherError
+    from cranesense.interfaces.process import PublisherProcess
 
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s: %(message)s")
     service = CraneService(estimator, crane, store, config, advisor=advisor)
@@ -420,6 +426,8 @@ async def _run(
         service.add_routes(lambda app: protect(app, tokens))
     service.metrics.registry.register(StoreCollector(store))
     service.add_routes(lambda app: live.mount(app, service.snapshot, store))
+    # each publisher in a process of its own: its Python work must not hold our GIL
+    sinks = [PublisherProcess(sink) for sink in sinks]
     for sink in sinks:
         service.add_sink(sink)
     if sinks:
@@ -428,8 +436,8 @@ async def _run(
         service.metrics.registry.register(collector(sinks))
     try:
         await service.start()
-    except OpcUaError as exc:
-        fail(str(exc))
+    except PublisherError as exc:
+        fail(str(exc))  # a publisher process already started sees us gone and ends
     except OSError as exc:
         fail(
             f"cannot listen on {config.listen[0]}:{config.listen[1]} or "
