@@ -25,3 +25,13 @@ def assert_float32_close(actual, desired, ulps: float = 64.0, err_msg: str = "")
     np.testing.assert_allclose(
         actual, desired, rtol=0, atol=float32_atol(desired, ulps), err_msg=err_msg
     )
+
+
+EPS64 = float(np.finfo(np.float64).eps)
+
+
+def float64_atol(reference: np.ndarray, ulps: float = 1e4) -> float:
+    """``ulps * eps64 * max|reference|``: rounding of float64 work (summation order, fused
+    multiply-adds) at the values' scale, carried through a contracting filter."""
+    scale = float(np.max(np.abs(np.asarray(reference, dtype=float))))
+    return ulps * EPS64 * max(scale, np.finfo(np.float64).tiny)

@@ -82,7 +82,7 @@ def test_the_move_counter_restarts_the_loop(tiny_model):
         bank.fuse([5], [s])
     loop = bank.cranes[5]
     # three moves of 4 s: the loop recorded the two finished ones
-    assert len(loop._moves) == int(run.move.max())
+    assert loop.moves_recorded == int(run.move.max())
 
 
 def test_without_a_move_counter_the_stream_is_one_move(tiny_model):
@@ -90,10 +90,10 @@ def test_without_a_move_counter_the_stream_is_one_move(tiny_model):
     bank = FusionBank(tiny_model, CRANE, CONFIG)
     for s in samples:
         bank.fuse([5], [s])
-    assert bank.cranes[5]._moves == []
+    assert bank.cranes[5].moves_recorded == 0
     bank.forget(5)  # stale: the next sample starts a new move
     bank.fuse([5], [replace(samples[-1], time=samples[-1].time + 0.02)])
-    assert len(bank.cranes[5]._moves) == 1
+    assert bank.cranes[5].moves_recorded == 1
 
 
 def test_drift_events_reach_the_caller(tiny_model):

@@ -1,33 +1,69 @@
 """Data-model fusion for many cranes at once: the service's fusing estimator.
 
-Each crane has its own :class:`~cranesense.fusion.loop.Fusion` (filters, physics correction,
-verification, drift detection, its own retraining and model swaps), but the surrogate steps are
-batched: every crane's :meth:`~cranesense.fusion.loop.Fusion.prepare` gives its inputs, the
-cranes that run the same model share one ONNX Runtime call, and
-:meth:`~cranesense.fusion.loop.Fusion.complete` finishes each. A crane whose model was retrained
-joins that model's batch. SI units.
+Every crane runs the loop of :class:`~cranesense.fusion.loop.Fusion` (the one-crane reference:
+filters, physics correction, verification, drift detection, retraining and model swaps), but
+array-wide: the per-channel filters of all cranes are one state array, stepped for every crane
+of a batch in one call (:func:`~cranesense.fusion.fleet_kernels.pre_step`); the cranes that run
+the same model share one ONNX Runtime call; the correction and the two-channel verification
+windows are one more call (:func:`~cranesense.fusion.fleet_kernels.complete_step`). Python runs
+per crane only for what is rare: a new move, a drift, a retraining, a swap. A crane whose model
+was retrained joins that model's batch. :attr:`FusionBank.cranes` gives each crane's read-only
+state, as :class:`~cranesense.fusion.loop.Fusion` has it. SI units.
 
 Moves: the loop restarts its filters and the surrogate's state at the start of a move (the crane
 at rest). A stream that carries the PLC's ``move_number`` channel marks each start; without it
 a crane's stream is one move from its first sample (or since it was last stale).
+
+Recorded moves (for retraining) live in one ring per crane of ``buffer`` plus two minutes of
+model steps; a move longer than that keeps its newest steps.
 """
 
 from __future__ import annotations
 
+import logging
+import math
+import threading
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from cranesense.fusion import fleet_kernels as kern
 from cranesense.fusion.estimator import OUTPUTS
-from cranesense.fusion.loop import Estimate, Event, Fusion, FusionConfig
-from cranesense.fusion.plant import Sample
+from cranesense.fusion.kalman import process_noise_for
+from cranesense.fusion.loop import (
+    GAPS,
+    Estimate,
+    Event,
+    FusionConfig,
+    _input_range,
+)
+from cranesense.fusion.plant import SENSORS, Sample, sensor
+from cranesense.fusion.preprocess import (
+    KEEP_ACROSS_MOVES,
+    PROCESS,
+    RESTART_AFTER,
+    SPIKE_COUNT,
+    SPIKE_WINDOW,
+    STUCK_AFTER,
+    SWING_ACCEL,
+)
+from cranesense.fusion.retrain import MoveRecord, Retrainer, RetrainJob, RetrainResult, Trainer
+from cranesense.fusion.retrain import fine_tune as _fine_tune
 from cranesense.fusion.surrogate_estimator import SurrogateEstimator
-from cranesense.spec import CraneSpec
+from cranesense.physics.simulation import nominal_wheel_loads_for
+from cranesense.physics.trolley import wheel_offsets
+from cranesense.spec import WHEELS, CraneSpec
 from cranesense.surrogate import SurrogateRegressor
+
+log = logging.getLogger(__name__)
 
 MOVE_CHANNEL = "move_number"
 """The PLC's move counter: it changes when a drive starts from standstill."""
+GATE = 6.0
+"""Outlier gate of the channel filters [standard deviations], as the reference's."""
+_CHANNELS = tuple(s.channel for s in SENSORS)
+_INDEX = {c: i for i, c in enumerate(_CHANNELS)}
 
 
 @dataclass(frozen=True)
@@ -57,6 +93,95 @@ class Fused:
     retraining: bool
 
 
+@dataclass
+class _Crane:
+    """What the bank keeps per crane in Python: the rare, per-move part of the loop."""
+
+    slot: int
+    model: SurrogateRegressor
+    retrainer: Retrainer
+    version: int = 1
+    events: list[Event] = field(default_factory=list)
+    moves: list[tuple[float, int, int]] = field(default_factory=list)
+    move_start: float = math.nan
+    move_begin: int = -1
+    in_move: bool = False
+    waiting: bool = True
+    seen: int = 0
+    counter: float | None = None
+    detected_at: float = math.nan
+    collect_from: float = math.nan
+    next_try: float = -math.inf
+    candidate: tuple[SurrogateEstimator, SurrogateRegressor, RetrainResult] | None = None
+    building: bool = False
+    first_mass: float | None = None
+    t: float = -math.inf
+
+    @property
+    def retraining(self) -> bool:
+        return self.retrainer.busy or self.building or self.candidate is not None
+
+
+class CraneFusion:
+    """One crane's loop state in a :class:`FusionBank`, read-only, named as in
+    :class:`~cranesense.fusion.loop.Fusion`."""
+
+    def __init__(self, bank: FusionBank, crane: _Crane) -> None:
+        self._bank = bank
+        self._c = crane
+
+    @property
+    def drift_detected(self) -> bool:
+        return bool(self._bank._drift[self._c.slot])
+
+    @property
+    def retraining(self) -> bool:
+        """A retraining is running (or its candidate waits for the next move to swap in)."""
+        return self._c.retraining
+
+    @property
+    def model_version(self) -> int:
+        return self._c.version
+
+    @property
+    def model(self) -> SurrogateRegressor:
+        return self._c.model
+
+    @property
+    def last_inputs(self) -> np.ndarray:
+        """The surrogate's inputs of the latest step (filtered, SI)."""
+        return self._bank._last_x[self._c.slot].copy()
+
+    @property
+    def window_error(self) -> float:
+        return float(self._bank._error[self._c.slot])
+
+    @property
+    def stiffness(self) -> float:
+        """The wheel stiffness the loop currently believes [N/m]."""
+        return float(self._bank._k[self._c.slot])
+
+    @property
+    def events(self) -> tuple[Event, ...]:
+        return tuple(self._c.events)
+
+    @property
+    def moves_recorded(self) -> int:
+        """Finished moves kept for retraining."""
+        return len(self._c.moves)
+
+    @property
+    def flags(self) -> tuple[str, ...]:
+        """``"<channel>: dead|stuck|spiking"`` for every unhealthy channel."""
+        return self._bank._flags(self._c.slot)
+
+    def channel(self, name: str) -> tuple[float, bool, str]:
+        """A channel filter's ``(value, started, health)``."""
+        s, c = self._c.slot, _INDEX[name]
+        b = self._bank
+        return float(b._fx[s, c]), bool(b._started[s, c]), kern.STATE_NAMES[b._state[s, c]]
+
+
 class FusionBank:
     """The :class:`~cranesense.fusion.Estimator` shape with data-model fusion per crane.
 
@@ -70,6 +195,8 @@ class FusionBank:
         The loops' tuning (:class:`~cranesense.fusion.loop.FusionConfig`).
     history
         Per-run ``(inputs, outputs)`` of the historical training set, for retraining.
+    trainer
+        The retraining function (default :func:`~cranesense.fusion.retrain.fine_tune`).
     """
 
     def __init__(
@@ -78,19 +205,168 @@ class FusionBank:
         crane: CraneSpec,
         config: FusionConfig | None = None,
         history: tuple[list[np.ndarray], list[np.ndarray]] | None = None,
+        trainer: Trainer = _fine_tune,
     ) -> None:
         self.model = model
         self.crane = crane
-        self.config = config
+        self.config = cfg = config or FusionConfig()
         self.history = history
+        self.trainer = trainer
         self._base = SurrogateEstimator(model)
         self._steppers: dict[int, tuple[SurrogateRegressor, SurrogateEstimator]] = {
             id(model): (model, self._base)
         }
-        self._loops: dict[int, Fusion] = {}
-        self._moves: dict[int, float] = {}
-        self._seen: dict[int, int] = {}
         self._where: dict[int, int] = {}
+        self._crane: dict[int, _Crane] = {}
+        self._lock = threading.Lock()
+
+        # -- constants of the channel filters (preprocess.Channel) --------------------------
+        self._rate = rate = float(model.sample_rate_)
+        dt = 1.0 / rate
+        self._dt = dt
+        n_ch = len(SENSORS)
+        self._kind = np.array(
+            [
+                kern.CONSTANT_VELOCITY
+                if s.channel in ("theta", "phi")
+                else kern.RANDOM_WALK_ANGLE
+                if s.channel == "wind_direction"
+                else kern.RANDOM_WALK
+                for s in SENSORS
+            ],
+            dtype=np.int64,
+        )
+        self._q = np.array(
+            [
+                0.0 if s.channel in ("theta", "phi") else PROCESS[s.channel] ** 2 * dt
+                for s in SENSORS
+            ]
+        )
+        self._r = np.array([s.noise**2 for s in SENSORS])
+        qa = SWING_ACCEL**2
+        self._cq = np.tile([qa * dt**3 / 3.0, qa * dt**2 / 2.0, qa * dt], (n_ch, 1))
+        self._noisy = np.array([s.noise > 0 for s in SENSORS])
+        self._dead_after = np.array([max(5.0 / s.rate, 0.5) for s in SENSORS])
+        self._keep = np.array([s.channel in KEEP_ACROSS_MOVES for s in SENSORS])
+
+        # -- the surrogate's inputs ----------------------------------------------------------
+        self._features = tuple(model.features_)
+        self._x_lo, self._x_hi = _input_range(model)
+        self._feat_ch = np.array([_INDEX.get(n, -1) for n in self._features], dtype=np.int64)
+        self._mass_col = [i for i, n in enumerate(self._features) if n == "payload_mass"]
+        self._need = np.array([c for c in self._feat_ch if c >= 0], dtype=np.int64)
+        if any(c < 0 for i, c in enumerate(self._feat_ch) if i not in self._mass_col):
+            raise ValueError("the model has an input no sensor measures")
+
+        # -- constants of the correction and verification (loop.Fusion) ---------------------
+        k0 = crane.wheels.stiffness
+        self._k0 = k0
+        tr = crane.trolley
+        x, y = wheel_offsets(tr.wheelbase, tr.rail_gauge, tr.cm_offset_x, tr.cm_offset_y)
+        self._plane = np.linalg.pinv(np.column_stack([np.ones(4), x, y]))[0]
+        dt_gap = 1.0 / sensor(GAPS[0]).rate
+        self._r_load = (k0 * sensor(GAPS[0]).noise) ** 2
+        self._r_lat = sensor("lateral_offset").noise ** 2
+        taus = (cfg.bias_tau, cfg.bias_tau_drift)
+        self._q_load = np.array(
+            [process_noise_for(min(dt_gap / tau, 0.5), self._r_load) for tau in taus]
+        )
+        self._q_lat = np.array(
+            [process_noise_for(min(dt_gap / tau, 0.5), self._r_lat) for tau in taus]
+        )
+        self._consts = np.array(
+            [
+                tr.mass * crane.environment.gravity,
+                rate,
+                cfg.stiffness_tau,
+                self._r_load,
+                self._r_lat,
+                crane.wheels.flange_clearance,
+                cfg.cycle,
+                cfg.epsilon,
+                float(cfg.consecutive),
+            ]
+        )
+        self._weights = cfg.decay ** np.arange(cfg.window, dtype=float)
+        self._gap_ch = np.array([_INDEX[g] for g in GAPS], dtype=np.int64)
+        self._nominal_for: dict[float, np.ndarray] = {}
+        self._log_cap = math.ceil((cfg.buffer + 120.0) * rate)
+        self._log_width = len(self._features) + 13
+        self._n = 0
+        self._alloc(0)
+
+    # -- state arrays ---------------------------------------------------------------------
+    def _alloc(self, n: int) -> None:
+        c = len(SENSORS)
+        cfg = self.config
+        f = len(self._features)
+        spec = {
+            # channel filters
+            "_fx": ((c,), 0.0, float),
+            "_fv": ((c,), 0.0, float),
+            "_p00": ((c,), 1e12, float),
+            "_p01": ((c,), 0.0, float),
+            "_p11": ((c,), 1.0, float),
+            "_started": ((c,), False, bool),
+            "_last_time": ((c,), -np.inf, float),
+            "_recent": ((c, STUCK_AFTER), 0.0, float),
+            "_recent_n": ((c,), 0, np.int64),
+            "_recent_pos": ((c,), 0, np.int64),
+            "_rej": ((c, SPIKE_WINDOW), 0, np.int64),
+            "_rej_n": ((c,), 0, np.int64),
+            "_rej_pos": ((c,), 0, np.int64),
+            "_rej_sum": ((c,), 0, np.int64),
+            "_in_a_row": ((c,), 0, np.int64),
+            "_state": ((c,), kern.OK, np.int64),
+            # correction and verification
+            "_k": ((), self._k0, float),
+            "_bias_x": ((5,), 0.0, float),
+            "_bias_p": ((5,), 0.0, float),
+            "_drift": ((), False, bool),
+            "_cycle_sum": ((6,), 0.0, float),
+            "_cycle_n": ((6,), 0.0, float),
+            "_cycle_end": ((), -np.inf, float),
+            "_window": ((cfg.window, 6), np.nan, float),
+            "_win_n": ((), 0, np.int64),
+            "_win_head": ((), 0, np.int64),
+            "_young": ((), max(cfg.window // 3, cfg.consecutive), np.int64),
+            "_rule": ((), 0, np.int64),
+            "_error": ((), 0.0, float),
+            "_last_x": ((f,), 0.0, float),
+            "_log_n": ((), 0, np.int64),
+        }
+        for name, (shape, fill, dtype) in spec.items():
+            new = np.full((n, *shape), fill, dtype=dtype)
+            old = getattr(self, name, None)
+            if old is not None and old.shape[0]:
+                new[: old.shape[0]] = old
+            setattr(self, name, new)
+        # initial variances: the reference's filters start at r (the bias filters) and at
+        # 1 (the swing filters' ConstantVelocity)
+        m = 0 if getattr(self, "_cap", 0) == 0 else self._cap
+        self._bias_p[m:, :4] = self._r_load
+        self._bias_p[m:, 4] = self._r_lat
+        cv = self._kind == kern.CONSTANT_VELOCITY
+        self._p00[m:, cv] = 1.0
+        # the move log: zeros are not touched (so not resident) until a crane records
+        log_new = np.zeros((n, self._log_cap, self._log_width))
+        old = getattr(self, "_log", None)
+        if old is not None and old.shape[0]:
+            log_new[: old.shape[0]] = old
+        self._log = log_new
+        self._cap = n
+
+    def _add(self, key: int) -> _Crane:
+        if self._n == self._cap:
+            self._alloc(max(8, 2 * self._cap))
+        c = _Crane(
+            slot=self._n,
+            model=self.model,
+            retrainer=Retrainer(self.config.retrain_mode, self.trainer),
+        )
+        self._n += 1
+        self._crane[key] = c
+        return c
 
     # -- the Estimator shape --------------------------------------------------------------
     @property
@@ -111,27 +387,36 @@ class FusionBank:
         return self._base.version
 
     @property
-    def cranes(self) -> Mapping[int, Fusion]:
-        """Each crane's loop (read-only view)."""
-        return dict(self._loops)
+    def cranes(self) -> Mapping[int, CraneFusion]:
+        """Each crane's loop state (read-only views)."""
+        return {k: CraneFusion(self, c) for k, c in self._crane.items()}
 
     def forget(self, key: int) -> None:
         """A crane went stale: its next sample starts a new move."""
-        self._moves.pop(key, None)
-        self._seen[key] = 0
+        c = self._crane.get(key)
+        if c is not None:
+            c.counter = None
+            c.seen = 0
 
     def close(self) -> None:
         """Stop every crane's background retraining."""
-        for loop in self._loops.values():
-            loop.close()
+        for c in self._crane.values():
+            c.retrainer.close()
 
-    # -- fusion ---------------------------------------------------------------------------
-    def _loop(self, key: int) -> Fusion:
-        loop = self._loops.get(key)
-        if loop is None:
-            loop = self._loops[key] = Fusion(self.model, self.crane, self.config, self.history)
-            self._seen[key] = 0
-        return loop
+    # -- helpers --------------------------------------------------------------------------
+    def _nominal(self, mass: float) -> np.ndarray:
+        key = round(mass, -1)
+        got = self._nominal_for.get(key)
+        if got is None:
+            loads = nominal_wheel_loads_for(self.crane, key)
+            got = self._nominal_for[key] = np.array([loads[w] for w in WHEELS])
+        return got
+
+    def _flags(self, slot: int) -> tuple[str, ...]:
+        st = self._state[slot]
+        return tuple(
+            f"{_CHANNELS[i]}: {kern.STATE_NAMES[v]}" for i, v in enumerate(st.tolist()) if v
+        )
 
     def _stepper(self, model: SurrogateRegressor) -> SurrogateEstimator:
         entry = self._steppers.get(id(model))
@@ -139,6 +424,11 @@ class FusionBank:
             entry = self._steppers[id(model)] = (model, SurrogateEstimator(model))
         return entry[1]
 
+    def _event(self, c: _Crane, t: float, kind: str, message: str) -> None:
+        c.events.append(Event(t, kind, message))
+        log.info("%.2f s %s: %s", t, kind, message)
+
+    # -- fusion ---------------------------------------------------------------------------
     def fuse(self, keys: Sequence[int], samples: Sequence[Sample]) -> list[Fused]:
         """One model step for the cranes ``keys``.
 
@@ -147,65 +437,353 @@ class FusionBank:
         the hoisted mass the crane reports; its ``new_move`` is or-ed with what the move
         counter says.
         """
-        prepared: list[tuple[int, Fusion, int, np.ndarray | None, bool]] = []
-        for key, given in zip(keys, samples, strict=True):
-            loop = self._loop(key)
-            move = given.readings.get(MOVE_CHANNEL, ())
-            new_move = given.new_move or self._seen[key] == 0
-            if move:
-                number = float(move[-1])
-                new_move = new_move or number != self._moves.get(key)
-                self._moves[key] = number
-            sample = Sample(
-                given.time,
-                {c: v for c, v in given.readings.items() if c != MOVE_CHANNEL},
-                given.payload_mass,
-                new_move,
-            )
-            n_events = len(loop.events)
-            x, restart = loop.prepare(sample)
-            self._seen[key] += 1
-            prepared.append((key, loop, n_events, x, restart))
+        n = len(keys)
+        if n != len(samples):
+            raise ValueError("one sample per crane")
+        if n == 0:
+            return []
+        cranes = [self._crane.get(k) or self._add(k) for k in keys]
+        n_events = [len(c.events) for c in cranes]
+        slots = np.array([c.slot for c in cranes], dtype=np.int64)
+        if np.unique(slots).size != n:
+            raise ValueError("a crane appears twice in one step")
+        times = np.empty(n)
+        masses = np.empty(n)
+        new_move = np.zeros(n, dtype=bool)
+        n_read = 1
+        for s in samples:
+            for ch, vals in s.readings.items():
+                if len(vals) > n_read and ch in _INDEX:
+                    n_read = len(vals)
+        readings = np.full((n, len(SENSORS), n_read), np.nan)
+        index = _INDEX
+        for b, (c, s) in enumerate(zip(cranes, samples, strict=True)):
+            times[b] = s.time
+            masses[b] = s.payload_mass
+            fresh = s.new_move or c.seen == 0
+            row = readings[b]
+            for ch, vals in s.readings.items():
+                i = index.get(ch)
+                if i is not None:
+                    row[i, : len(vals)] = vals
+                elif ch == MOVE_CHANNEL and vals:
+                    number = float(vals[-1])
+                    fresh = fresh or number != c.counter
+                    c.counter = number
+            new_move[b] = fresh
+            c.seen += 1
+            c.t = s.time
+            if c.first_mass is None:
+                c.first_mass = round(s.payload_mass, -1)
+        acc_sum = np.empty((n, len(SENSORS)))
+        acc_n = np.empty((n, len(SENSORS)), dtype=np.int64)
+        kern.pre_step(
+            slots,
+            times,
+            new_move,
+            readings,
+            self._kind,
+            self._q,
+            self._r,
+            self._dt,
+            self._cq,
+            self._noisy,
+            self._dead_after,
+            self._keep,
+            GATE,
+            STUCK_AFTER,
+            SPIKE_COUNT,
+            RESTART_AFTER,
+            self._fx,
+            self._fv,
+            self._p00,
+            self._p01,
+            self._p11,
+            self._started,
+            self._last_time,
+            self._recent,
+            self._recent_n,
+            self._recent_pos,
+            self._rej,
+            self._rej_n,
+            self._rej_pos,
+            self._rej_sum,
+            self._in_a_row,
+            self._state,
+            acc_sum,
+            acc_n,
+        )
+        for b in np.flatnonzero(new_move).tolist():
+            self._new_move(cranes[b], float(times[b]))
+
+        # the surrogate's inputs, clipped to the training range: a channel the training runs
+        # held constant (the braked gantry's torque) has no span, and its sensor noise alone
+        # would be far outside what the network has seen
+        fx = self._fx[slots]
+        x = fx[:, np.maximum(self._feat_ch, 0)]
+        for col in self._mass_col:
+            x[:, col] = masses
+        np.clip(x, self._x_lo, self._x_hi, out=x)
+        self._last_x[slots] = x
+        nominal = np.array([self._nominal(m) for m in masses.tolist()])
+        ready = self._started[slots][:, self._need].all(axis=1)
+        waiting = np.array([c.waiting for c in cranes])
+        restart = waiting & ready
+        # priming the recurrent state on stale inputs would bias the whole move: until every
+        # input has been read in this move (at most 0.25 s) the model waits
+        waiting &= ~ready
+        for b in np.flatnonzero(restart).tolist():
+            cranes[b].waiting = False
+
+        # -- the model step, batched per model ------------------------------------------------
+        y = np.zeros((n, 6))
+        y[:, :4] = nominal
         groups: dict[int, list[int]] = {}
-        for i, (key, loop, _, x, restart) in enumerate(prepared):
-            stepper = self._stepper(loop.model)
+        for b, (key, c) in enumerate(zip(keys, cranes, strict=True)):
+            mid = id(c.model)
             old = self._where.get(key)
-            if old is not None and old != id(loop.model) and old in self._steppers:
-                self._steppers[old][1].forget(key)
-            self._where[key] = id(loop.model)
-            if restart:
-                stepper.forget(key)
-            if x is not None:
-                groups.setdefault(id(loop.model), []).append(i)
-        y: dict[int, np.ndarray] = {}
+            if old != mid:
+                self._stepper(c.model)
+                if old is not None and old in self._steppers:
+                    self._steppers[old][1].forget(key)
+                self._where[key] = mid
+            if restart[b]:
+                self._steppers[mid][1].forget(key)
+            if not waiting[b]:
+                groups.setdefault(mid, []).append(b)
         for mid, rows in groups.items():
             stepper = self._steppers[mid][1]
-            out = stepper.step(
-                [prepared[i][0] for i in rows], np.array([prepared[i][3] for i in rows])
-            )
+            out = stepper.step([keys[b] for b in rows], x[rows])
             cols = [stepper.outputs.index(name) for name in OUTPUTS]
-            for i, row in zip(rows, out[:, cols], strict=True):
-                y[i] = row
+            y[rows] = out[:, cols]
         self._drop_unused()
+
+        # -- correction, verification, drift --------------------------------------------------
+        flagged = (self._state[slots] != kern.OK).any(axis=1)
+        loads = np.empty((n, 4))
+        lateral = np.empty(n)
+        physics = np.empty((n, 4))
+        measured = np.empty((n, 6))
+        demand = np.empty(n)
+        fired = np.empty(n, dtype=bool)
+        ch = _INDEX
+        kern.complete_step(
+            slots,
+            times,
+            y,
+            waiting,
+            nominal,
+            flagged,
+            self._gap_ch,
+            ch["rope_tension"],
+            ch["theta"],
+            ch["phi"],
+            ch["lateral_offset"],
+            self._fx,
+            self._started,
+            self._state,
+            acc_sum,
+            acc_n,
+            self._consts,
+            self._q_load,
+            self._q_lat,
+            self._plane,
+            self._weights,
+            self._k,
+            self._bias_x,
+            self._bias_p,
+            self._drift,
+            self._cycle_sum,
+            self._cycle_n,
+            self._cycle_end,
+            self._window,
+            self._win_n,
+            self._win_head,
+            self._young,
+            self._rule,
+            self._error,
+            loads,
+            lateral,
+            physics,
+            measured,
+            demand,
+            fired,
+        )
+        cfg = self.config
+        for b in np.flatnonzero(fired).tolist():
+            c, t = cranes[b], float(times[b])
+            c.detected_at = t
+            c.collect_from = t - cfg.consecutive * cfg.cycle
+            c.next_try = t + cfg.collect
+            err = float(self._error[c.slot])
+            self._event(
+                c,
+                t,
+                "drift",
+                f"window error {err:.3f} > {cfg.epsilon} for {cfg.consecutive} cycles",
+            )
+        self._record(cranes, slots, x, measured, demand, y)
+        drift = self._drift[slots]
+        for b, c in enumerate(cranes):
+            if drift[b] or c.retraining:
+                self._manage_retraining(c, float(times[b]))
+
+        # -- answers ------------------------------------------------------------------------
+        error = self._error[slots].tolist()
+        out = np.concatenate([loads, lateral[:, None], y[:, 5:6]], axis=1)
         result = []
-        for i, (_, loop, n_events, _, _) in enumerate(prepared):
-            est = loop.complete(y.get(i))
-            outputs = np.array(
-                [*est.wheel_loads, est.lateral_offset, est.vertical_lift], dtype=float
+        flag_rows = flagged.tolist()
+        drift = self._drift[slots].tolist()
+        for b, c in enumerate(cranes):
+            flags = self._flags(c.slot) if flag_rows[b] else ()
+            est = Estimate(
+                time=float(times[b]),
+                wheel_loads=out[b, :4],
+                lateral_offset=float(out[b, 4]),
+                vertical_lift=float(out[b, 5]),
+                surrogate=y[b],
+                physics=physics[b],
+                window_error=error[b],
+                degraded=bool(flags),
+                flags=flags,
+                model_version=c.version,
             )
-            result.append(
-                Fused(
-                    outputs,
-                    est,
-                    tuple(loop.events[n_events:]),
-                    est.model_version,
-                    loop.drift_detected,
-                    loop.retraining,
-                )
-            )
+            events = tuple(c.events[n_events[b] :])
+            result.append(Fused(out[b], est, events, c.version, bool(drift[b]), c.retraining))
         return result
 
     def _drop_unused(self) -> None:
         used = set(self._where.values()) | {id(self.model)}
         for mid in [m for m in self._steppers if m not in used]:
             del self._steppers[mid]
+
+    # -- moves and retraining (per crane, rare) -------------------------------------------
+    def _record(self, cranes, slots, x, measured, demand, y) -> None:
+        rows = [b for b, c in enumerate(cranes) if c.in_move]
+        if not rows:
+            return
+        s = slots[rows]
+        pos = self._log_n[s] % self._log_cap
+        f = x.shape[1]
+        log_ = self._log
+        log_[s, pos, :f] = x[rows]
+        log_[s, pos, f : f + 6] = measured[rows]
+        log_[s, pos, f + 6] = demand[rows]
+        log_[s, pos, f + 7 :] = y[rows]
+        self._log_n[s] += 1
+
+    def _move_record(self, c: _Crane, begin: int, end: int) -> MoveRecord | None:
+        if end - begin > self._log_cap:
+            begin = end - self._log_cap
+        if begin < int(self._log_n[c.slot]) - self._log_cap:
+            return None  # overwritten
+        idx = np.arange(begin, end) % self._log_cap
+        rows = self._log[c.slot, idx]
+        f = len(self._features)
+        return MoveRecord(
+            rows[:, :f].copy(), rows[:, f : f + 6].copy(), rows[:, f + 6].copy(), rows[:, f + 7 :]
+        )
+
+    def _new_move(self, c: _Crane, t: float) -> None:
+        s = c.slot
+        end = int(self._log_n[s])
+        if c.in_move and end - c.move_begin > 1:
+            c.moves.append((c.move_start, c.move_begin, end))
+            keep = t - self.config.buffer
+            c.moves = [m for m in c.moves if m[0] >= keep]
+        c.in_move = True
+        c.move_start = t
+        c.move_begin = end
+        if c.candidate is not None:
+            stepper, model, result = c.candidate
+            c.candidate = None
+            self._steppers[id(model)] = (model, stepper)
+            c.model = model
+            c.version += 1
+            self._bias_x[s] = np.asarray(result.bias[:5], dtype=float)
+            self._drift[s] = False
+            self._win_n[s] = 0
+            self._rule[s] = 0
+            self._young[s] = max(self.config.window // 3, self.config.consecutive)
+            self._event(c, t, "swapped", f"model version {c.version} in service")
+        c.waiting = True
+
+    def _last_mass(self, c: _Crane) -> float:
+        if self._mass_col and c.moves:
+            rec = self._move_record(c, c.moves[-1][1], c.moves[-1][1] + 1)
+            if rec is not None:
+                return float(rec.features[0, self._mass_col[0]])
+        return c.first_mass if c.first_mass is not None else 0.0
+
+    def _manage_retraining(self, c: _Crane, t: float) -> None:
+        cfg = self.config
+        out = c.retrainer.poll()
+        if isinstance(out, BaseException):
+            c.next_try = t + cfg.retry_after
+            self._event(c, t, "retrain_failed", f"{type(out).__name__}: {out}; old model kept")
+        elif out is not None:
+            if out.better:
+                self._event(
+                    c,
+                    t,
+                    "accepted",
+                    f"validation error {out.old_error:.4f} -> "
+                    f"{out.new_error:.4f} ({out.iterations} iterations, "
+                    f"{out.seconds:.1f} s)",
+                )
+                c.building = True
+                if cfg.retrain_mode == "inline":
+                    self._build(c, out)
+                else:
+                    threading.Thread(target=self._build, args=(c, out), daemon=True).start()
+            else:
+                c.next_try = t + cfg.retry_after
+                self._event(
+                    c,
+                    t,
+                    "rejected",
+                    f"validation error {out.old_error:.4f} -> {out.new_error:.4f}: old model kept",
+                )
+        if self._drift[c.slot] and not c.retraining and t >= c.next_try:
+            moves = [
+                rec
+                for start, begin, end in c.moves
+                if start >= c.collect_from - 1e-9
+                and (rec := self._move_record(c, begin, end)) is not None
+            ]
+            if len(moves) < 2:
+                return
+            hx, hy = self.history if self.history is not None else ([], [])
+            job = RetrainJob(
+                model=c.model,
+                moves=moves,
+                nominal=self._nominal(self._last_mass(c)),
+                history_x=hx,
+                history_y=hy,
+                history_weight=cfg.history_weight,
+                iterations=cfg.iterations,
+                max_time=cfg.retrain_time,
+            )
+            self._event(
+                c, t, "retrain_started", f"{len(moves)} recent moves + {len(hx)} history runs"
+            )
+            try:
+                c.retrainer.submit(job)
+            except Exception as exc:
+                c.next_try = t + cfg.retry_after
+                self._event(c, t, "retrain_failed", f"could not start: {exc}; old model kept")
+
+    def _build(self, c: _Crane, result: RetrainResult) -> None:
+        # the new model's step session is built here, off the verdict path
+        try:
+            c.candidate = (SurrogateEstimator(result.model), result.model, result)
+        except Exception as exc:
+            self._event(c, c.t, "retrain_failed", f"candidate unusable: {exc}; old model kept")
+            c.next_try = c.t + self.config.retry_after
+        finally:
+            c.building = False
+
+    def wait_retraining(self, timeout: float | None = None) -> None:
+        """Block until every running retraining ends (tests, evaluation)."""
+        for c in self._crane.values():
+            c.retrainer.wait(timeout)

@@ -465,7 +465,10 @@ class Fusion:
                     f"{out.seconds:.1f} s)",
                 )
                 self._building = True
-                threading.Thread(target=self._build, args=(out,), daemon=True).start()
+                if cfg.retrain_mode == "inline":
+                    self._build(out)  # tests: the swap lands on a known move
+                else:
+                    threading.Thread(target=self._build, args=(out,), daemon=True).start()
             else:
                 self._next_try = t + cfg.retry_after
                 self._event(
