@@ -293,6 +293,8 @@ class FusionBank:
         self._log_cap = math.ceil((cfg.buffer + 120.0) * rate)
         self._log_width = len(self._features) + 13
         self._n = 0
+        # per crane, allocated at its first recorded step; zeros are not resident until written
+        self._logs: list[np.ndarray | None] = []
         self._alloc(0)
 
     # -- state arrays ---------------------------------------------------------------------
@@ -348,12 +350,6 @@ class FusionBank:
         self._bias_p[m:, 4] = self._r_lat
         cv = self._kind == kern.CONSTANT_VELOCITY
         self._p00[m:, cv] = 1.0
-        # the move log: zeros are not touched (so not resident) until a crane records
-        log_new = np.zeros((n, self._log_cap, self._log_width))
-        old = getattr(self, "_log", None)
-        if old is not None and old.shape[0]:
-            log_new[: old.shape[0]] = old
-        self._log = log_new
         self._cap = n
 
     def _add(self, key: int) -> _Crane:
@@ -366,6 +362,7 @@ class FusionBank:
         )
         self._n += 1
         self._crane[key] = c
+        self._logs.append(None)
         return c
 
     # -- the Estimator shape --------------------------------------------------------------
@@ -450,22 +447,28 @@ class FusionBank:
         times = np.empty(n)
         masses = np.empty(n)
         new_move = np.zeros(n, dtype=bool)
-        n_read = 1
-        for s in samples:
-            for ch, vals in s.readings.items():
-                if len(vals) > n_read and ch in _INDEX:
-                    n_read = len(vals)
-        readings = np.full((n, len(SENSORS), n_read), np.nan)
+        # the readings, padded with NaN to the most any channel has (NaN readings are skipped)
+        n_ch = len(SENSORS)
+        rcell: list[int] = []  # b * n_ch + channel, per reading
+        rk: list[int] = []  # the reading's place in its channel's list
+        rv: list[float] = []
         index = _INDEX
         for b, (c, s) in enumerate(zip(cranes, samples, strict=True)):
             times[b] = s.time
             masses[b] = s.payload_mass
             fresh = s.new_move or c.seen == 0
-            row = readings[b]
+            base = b * n_ch
             for ch, vals in s.readings.items():
                 i = index.get(ch)
                 if i is not None:
-                    row[i, : len(vals)] = vals
+                    m = len(vals)
+                    rv.extend(vals)
+                    if m == 1:
+                        rcell.append(base + i)
+                        rk.append(0)
+                    else:
+                        rcell.extend([base + i] * m)
+                        rk.extend(range(m))
                 elif ch == MOVE_CHANNEL and vals:
                     number = float(vals[-1])
                     fresh = fresh or number != c.counter
@@ -475,6 +478,11 @@ class FusionBank:
             c.t = s.time
             if c.first_mass is None:
                 c.first_mass = round(s.payload_mass, -1)
+        depth = max(rk, default=0) + 1
+        readings = np.full((n, n_ch, depth), np.nan)
+        if rv:
+            flat = np.asarray(rcell, dtype=np.int64) * depth + np.asarray(rk, dtype=np.int64)
+            readings.reshape(-1)[flat] = rv
         acc_sum = np.empty((n, len(SENSORS)))
         acc_n = np.empty((n, len(SENSORS)), dtype=np.int64)
         kern.pre_step(
@@ -662,23 +670,25 @@ class FusionBank:
         rows = [b for b, c in enumerate(cranes) if c.in_move]
         if not rows:
             return
-        s = slots[rows]
-        pos = self._log_n[s] % self._log_cap
-        f = x.shape[1]
-        log_ = self._log
-        log_[s, pos, :f] = x[rows]
-        log_[s, pos, f : f + 6] = measured[rows]
-        log_[s, pos, f + 6] = demand[rows]
-        log_[s, pos, f + 7 :] = y[rows]
-        self._log_n[s] += 1
+        packed = np.concatenate([x, measured, demand[:, None], y], axis=1)
+        count = self._log_n
+        cap = self._log_cap
+        logs = self._logs
+        for b in rows:
+            s = int(slots[b])
+            ring = logs[s]
+            if ring is None:
+                ring = logs[s] = np.zeros((cap, self._log_width))
+            ring[count[s] % cap] = packed[b]
+            count[s] += 1
 
     def _move_record(self, c: _Crane, begin: int, end: int) -> MoveRecord | None:
         if end - begin > self._log_cap:
             begin = end - self._log_cap
-        if begin < int(self._log_n[c.slot]) - self._log_cap:
+        ring = self._logs[c.slot]
+        if ring is None or begin < int(self._log_n[c.slot]) - self._log_cap:
             return None  # overwritten
-        idx = np.arange(begin, end) % self._log_cap
-        rows = self._log[c.slot, idx]
+        rows = ring[np.arange(begin, end) % self._log_cap]
         f = len(self._features)
         return MoveRecord(
             rows[:, :f].copy(), rows[:, f : f + 6].copy(), rows[:, f + 6].copy(), rows[:, f + 7 :]
