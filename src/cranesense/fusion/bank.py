@@ -48,7 +48,13 @@ from cranesense.fusion.preprocess import (
     STUCK_AFTER,
     SWING_ACCEL,
 )
-from cranesense.fusion.retrain import MoveRecord, Retrainer, RetrainJob, RetrainResult, Trainer
+from cranesense.fusion.retrain import (
+    MoveRecord,
+    RetrainJob,
+    RetrainQueue,
+    RetrainResult,
+    Trainer,
+)
 from cranesense.fusion.retrain import fine_tune as _fine_tune
 from cranesense.fusion.surrogate_estimator import SurrogateEstimator
 from cranesense.physics.simulation import nominal_wheel_loads_for
@@ -97,9 +103,9 @@ class Fused:
 class _Crane:
     """What the bank keeps per crane in Python: the rare, per-move part of the loop."""
 
+    key: int
     slot: int
     model: SurrogateRegressor
-    retrainer: Retrainer
     version: int = 1
     events: list[Event] = field(default_factory=list)
     moves: list[tuple[float, int, int]] = field(default_factory=list)
@@ -114,12 +120,22 @@ class _Crane:
     next_try: float = -math.inf
     candidate: tuple[SurrogateEstimator, SurrogateRegressor, RetrainResult] | None = None
     building: bool = False
+    submitted: bool = False
+    submitted_moves: int = 0
+    outcome: RetrainResult | BaseException | None = None
     first_mass: float | None = None
     t: float = -math.inf
 
     @property
     def retraining(self) -> bool:
-        return self.retrainer.busy or self.building or self.candidate is not None
+        """A request is queued or running, its result not handled yet, or its candidate
+        waits for the next move."""
+        return (
+            self.submitted
+            or self.outcome is not None
+            or self.building
+            or self.candidate is not None
+        )
 
 
 class CraneFusion:
@@ -197,6 +213,10 @@ class FusionBank:
         Per-run ``(inputs, outputs)`` of the historical training set, for retraining.
     trainer
         The retraining function (default :func:`~cranesense.fusion.retrain.fine_tune`).
+    retrainer
+        The retraining worker every crane shares (default: a
+        :class:`~cranesense.fusion.retrain.RetrainQueue` in the config's ``retrain_mode``;
+        :meth:`start` starts it).
     """
 
     def __init__(
@@ -206,12 +226,14 @@ class FusionBank:
         config: FusionConfig | None = None,
         history: tuple[list[np.ndarray], list[np.ndarray]] | None = None,
         trainer: Trainer = _fine_tune,
+        retrainer: RetrainQueue | None = None,
     ) -> None:
         self.model = model
         self.crane = crane
         self.config = cfg = config or FusionConfig()
         self.history = history
         self.trainer = trainer
+        self.retrainer = retrainer or RetrainQueue(cfg.retrain_mode, trainer)
         self._base = SurrogateEstimator(model)
         self._steppers: dict[int, tuple[SurrogateRegressor, SurrogateEstimator]] = {
             id(model): (model, self._base)
@@ -355,11 +377,7 @@ class FusionBank:
     def _add(self, key: int) -> _Crane:
         if self._n == self._cap:
             self._alloc(max(8, 2 * self._cap))
-        c = _Crane(
-            slot=self._n,
-            model=self.model,
-            retrainer=Retrainer(self.config.retrain_mode, self.trainer),
-        )
+        c = _Crane(key=key, slot=self._n, model=self.model)
         self._n += 1
         self._crane[key] = c
         self._logs.append(None)
@@ -395,10 +413,13 @@ class FusionBank:
             c.counter = None
             c.seen = 0
 
+    def start(self) -> None:
+        """Start the shared retraining worker now (the service's start), not at a drift."""
+        self.retrainer.start()
+
     def close(self) -> None:
-        """Stop every crane's background retraining."""
-        for c in self._crane.values():
-            c.retrainer.close()
+        """Stop the background retraining."""
+        self.retrainer.close()
 
     # -- helpers --------------------------------------------------------------------------
     def _nominal(self, mass: float) -> np.ndarray:
@@ -631,6 +652,11 @@ class FusionBank:
                 f"window error {err:.3f} > {cfg.epsilon} for {cfg.consecutive} cycles",
             )
         self._record(cranes, slots, x, measured, demand, y)
+        for key, out in self.retrainer.poll():
+            got = self._crane.get(key)
+            if got is not None:
+                got.submitted = False
+                got.outcome = out
         drift = self._drift[slots]
         for b, c in enumerate(cranes):
             if drift[b] or c.retraining:
@@ -727,7 +753,7 @@ class FusionBank:
 
     def _manage_retraining(self, c: _Crane, t: float) -> None:
         cfg = self.config
-        out = c.retrainer.poll()
+        out, c.outcome = c.outcome, None
         if isinstance(out, BaseException):
             c.next_try = t + cfg.retry_after
             self._event(c, t, "retrain_failed", f"{type(out).__name__}: {out}; old model kept")
@@ -754,34 +780,54 @@ class FusionBank:
                     "rejected",
                     f"validation error {out.old_error:.4f} -> {out.new_error:.4f}: old model kept",
                 )
+        if c.submitted and len(c.moves) != c.submitted_moves and self.retrainer.waiting(c.key):
+            # still queued behind another crane's job: the newest data wins
+            job = self._job(c)
+            if job is not None:
+                self.retrainer.submit(c.key, job)
+                c.submitted_moves = len(c.moves)
+            return
         if self._drift[c.slot] and not c.retraining and t >= c.next_try:
-            moves = [
-                rec
-                for start, begin, end in c.moves
-                if start >= c.collect_from - 1e-9
-                and (rec := self._move_record(c, begin, end)) is not None
-            ]
-            if len(moves) < 2:
+            job = self._job(c)
+            if job is None:
                 return
-            hx, hy = self.history if self.history is not None else ([], [])
-            job = RetrainJob(
-                model=c.model,
-                moves=moves,
-                nominal=self._nominal(self._last_mass(c)),
-                history_x=hx,
-                history_y=hy,
-                history_weight=cfg.history_weight,
-                iterations=cfg.iterations,
-                max_time=cfg.retrain_time,
-            )
             self._event(
-                c, t, "retrain_started", f"{len(moves)} recent moves + {len(hx)} history runs"
+                c,
+                t,
+                "retrain_started",
+                f"{len(job.moves)} recent moves + {len(job.history_x)} history runs",
             )
             try:
-                c.retrainer.submit(job)
+                c.submitted = True
+                c.submitted_moves = len(c.moves)
+                self.retrainer.submit(c.key, job)
             except Exception as exc:
+                c.submitted = False
                 c.next_try = t + cfg.retry_after
                 self._event(c, t, "retrain_failed", f"could not start: {exc}; old model kept")
+
+    def _job(self, c: _Crane) -> RetrainJob | None:
+        """A retraining request from the crane's moves since the drift (None: fewer than 2)."""
+        cfg = self.config
+        moves = [
+            rec
+            for start, begin, end in c.moves
+            if start >= c.collect_from - 1e-9
+            and (rec := self._move_record(c, begin, end)) is not None
+        ]
+        if len(moves) < 2:
+            return None
+        hx, hy = self.history if self.history is not None else ([], [])
+        return RetrainJob(
+            model=c.model,
+            moves=moves,
+            nominal=self._nominal(self._last_mass(c)),
+            history_x=hx,
+            history_y=hy,
+            history_weight=cfg.history_weight,
+            iterations=cfg.iterations,
+            max_time=cfg.retrain_time,
+        )
 
     def _build(self, c: _Crane, result: RetrainResult) -> None:
         # the new model's step session is built here, off the verdict path
@@ -794,6 +840,5 @@ class FusionBank:
             c.building = False
 
     def wait_retraining(self, timeout: float | None = None) -> None:
-        """Block until every running retraining ends (tests, evaluation)."""
-        for c in self._crane.values():
-            c.retrainer.wait(timeout)
+        """Block until the queued and running retrainings end (tests, evaluation)."""
+        self.retrainer.wait(timeout)

@@ -19,6 +19,7 @@ import copy
 import math
 import multiprocessing
 import os
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -337,3 +338,145 @@ class Retrainer:
         if self._pool is not None:
             self._pool.shutdown(wait=False, cancel_futures=True)
             self._pool = None
+
+
+def _worker_ready() -> bool:
+    """A no-op the worker runs first: its start-up (spawn, imports) happens before any drift."""
+    return True
+
+
+class WorkerDied(RuntimeError):
+    """The retraining worker process ended during a job (killed, out of memory)."""
+
+
+class RetrainQueue:
+    """One background retraining worker shared by many cranes, fed a queue of requests.
+
+    At most one request per crane waits: a newer one from the same crane replaces it in its
+    place (the newest data wins). Requests run one at a time, oldest crane first; results are
+    collected with :meth:`poll`, which never blocks. A worker process that dies is replaced
+    (the crane whose job it was gets a :class:`WorkerDied`), without the caller waiting.
+
+    Parameters
+    ----------
+    mode
+        ``"process"`` (spawned, niced, one torch thread), ``"thread"``, or ``"inline"`` (runs
+        at submit: tests).
+    trainer
+        The function to run (a module-level function for ``"process"``).
+    """
+
+    def __init__(self, mode: str = "process", trainer: Trainer = fine_tune) -> None:
+        if mode not in ("process", "thread", "inline"):
+            raise ValueError(f"unknown retraining mode {mode!r}")
+        self.mode = mode
+        self.trainer = trainer
+        self._cond = threading.Condition()
+        self._pending: dict[int, RetrainJob] = {}
+        self._done: list[tuple[int, RetrainResult | BaseException]] = []
+        self._running: int | None = None
+        self._pool: cf.Executor | None = None
+        self._thread: threading.Thread | None = None
+        self._closed = False
+        self.restarts = 0
+        """How many times a dead worker was replaced."""
+        self.jobs_run = 0
+
+    # -- the worker -----------------------------------------------------------------------
+    def _new_pool(self) -> cf.Executor:
+        if self.mode == "process":
+            pool: cf.Executor = cf.ProcessPoolExecutor(
+                1,
+                mp_context=multiprocessing.get_context("spawn"),
+                initializer=_low_priority_worker,
+            )
+            pool.submit(_worker_ready)  # spawns now and imports torch there
+            return pool
+        return cf.ThreadPoolExecutor(1, thread_name_prefix="retrain")
+
+    def start(self) -> None:
+        """Start the worker (and its dispatcher thread) now; idempotent."""
+        if self.mode == "inline" or self._thread is not None:
+            return
+        self._thread = threading.Thread(target=self._serve, name="retrain-queue", daemon=True)
+        self._thread.start()
+
+    def _serve(self) -> None:
+        pool = self._pool = self._new_pool()
+        while True:
+            with self._cond:
+                while not self._pending and not self._closed:
+                    self._cond.wait()
+                if self._closed:
+                    break
+                key = next(iter(self._pending))
+                job = self._pending.pop(key)
+                self._running = key
+            try:
+                out: RetrainResult | BaseException = pool.submit(self.trainer, job).result()
+            except cf.BrokenExecutor as exc:
+                out = WorkerDied(f"the retraining worker died ({exc}); restarted")
+                pool.shutdown(wait=False, cancel_futures=True)
+                if not self._closed:
+                    pool = self._pool = self._new_pool()
+                    self.restarts += 1
+            except BaseException as exc:  # the trainer's own failure goes to its crane
+                out = exc
+            with self._cond:
+                self._running = None
+                self.jobs_run += 1
+                self._done.append((key, out))
+                self._cond.notify_all()
+        pool.shutdown(wait=False, cancel_futures=True)
+
+    # -- the queue ------------------------------------------------------------------------
+    def submit(self, key: int, job: RetrainJob) -> bool:
+        """Queue crane ``key``'s job; True if it replaced one of that crane's still waiting."""
+        if self.mode == "inline":
+            try:
+                out: RetrainResult | BaseException = self.trainer(job)
+            except Exception as exc:
+                out = exc
+            self.jobs_run += 1
+            self._done.append((key, out))
+            return False
+        self.start()
+        with self._cond:
+            if self._closed:
+                raise RuntimeError("the retraining queue is closed")
+            replaced = key in self._pending
+            self._pending[key] = job
+            self._cond.notify_all()
+        return replaced
+
+    def waiting(self, key: int) -> bool:
+        """Crane ``key`` has a request that has not started yet."""
+        with self._cond:
+            return key in self._pending
+
+    def poll(self) -> list[tuple[int, RetrainResult | BaseException]]:
+        """The finished jobs since the last call, as ``(key, result or exception)``."""
+        if not self._done:
+            return []
+        with self._cond:
+            out, self._done = self._done, []
+        return out
+
+    def wait(self, timeout: float | None = None) -> None:
+        """Block until nothing waits or runs (evaluation and tests only)."""
+        with self._cond:
+            self._cond.wait_for(lambda: not self._pending and self._running is None, timeout)
+
+    def close(self) -> None:
+        """Drop what waits and end the worker, a running job included."""
+        with self._cond:
+            self._closed = True
+            self._pending.clear()
+            self._cond.notify_all()
+        pool = self._pool
+        if pool is not None:
+            # a job may run for minutes: end its process rather than wait for it at exit
+            procs = getattr(pool, "_processes", None) or {}
+            for proc in list(procs.values()):
+                proc.terminate()
+            pool.shutdown(wait=False, cancel_futures=True)

@@ -250,6 +250,9 @@ class CraneService:
     async def start(self) -> None:
         loop = asyncio.get_running_loop()
         self._started = self.clock()
+        if self.fusing:
+            # the shared retraining worker spawns now, not on the verdict path at a drift
+            self.estimator.start()
         host, port = self.config.listen
         family = socket.AF_INET6 if ":" in host else socket.AF_INET
         sock = socket.socket(family, socket.SOCK_DGRAM)
