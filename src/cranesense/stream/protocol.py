@@ -15,7 +15,10 @@ import hmac
 import math
 import struct
 import zlib
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+
+import numpy as np
 
 MAGIC = b"CRSN"
 VERSION = 1
@@ -354,3 +357,104 @@ def _decode_verdict(
     return VerdictMessage(
         crane_id, seq, timestamp, Verdict(code), criteria, version, indicators, flags
     )
+
+
+# -- batch decoding -------------------------------------------------------------------------
+BATCH_MIN = 24
+"""Fewest datagrams of one length that :func:`decode_batch` reads as one array."""
+_RECORD_HEAD = [
+    ("magic", "S4"),
+    ("version", "u1"),
+    ("type", "u1"),
+    ("flags", "<u2"),
+    ("crane_id", "<u4"),
+    ("sequence", "<u4"),
+    ("stamp", "<i8"),
+    ("length", "<u2"),
+    ("mask", "<u4"),
+]
+
+
+@functools.lru_cache(maxsize=64)
+def _sample_record(n_values: int, tagged: bool) -> np.dtype:
+    """A sample datagram with ``n_values`` channels as one packed numpy record."""
+    fields = [*_RECORD_HEAD, ("values", "<f4", (n_values,)), ("crc", "<u4")]
+    if tagged:
+        fields.append(("tag", "V32"))
+    return np.dtype(fields)
+
+
+@functools.lru_cache(maxsize=1024)
+def _bounds(mask: int) -> tuple[np.ndarray, np.ndarray] | None:
+    layout = _layout(mask)
+    if layout is None:
+        return None
+    lo, hi = zip(*layout.bounds, strict=True) if layout.bounds else ((), ())
+    return np.array(lo, dtype=np.float32), np.array(hi, dtype=np.float32)
+
+
+def decode_batch(datagrams: Sequence[bytes], key: bytes | None = None) -> list[Message | Rejected]:
+    """:func:`decode` of many datagrams: the same answers, in order, in fewer steps.
+
+    Sample datagrams of one length are read as one numpy structured array (header, mask,
+    values, CRC), checked together (magic, version, type, length, ranges); the CRC and the HMAC
+    tag are checked per datagram. Anything the batch path does not pass (a verdict, a malformed
+    or out-of-range datagram) goes through :func:`decode`, which says why.
+    """
+    out: list[Message | Rejected | None] = [None] * len(datagrams)
+    tagged = bool(key)
+    fixed = HEADER_SIZE + _MASK.size + _CRC.size + (TAG_SIZE if tagged else 0)
+    by_length: dict[int, list[int]] = {}
+    for i, d in enumerate(datagrams):
+        by_length.setdefault(len(d), []).append(i)
+    for length, idx in by_length.items():
+        n_values, rest = divmod(length - fixed, 4)
+        # a few datagrams decode faster one by one than through numpy's set-up
+        if rest or n_values < 0 or length > MAX_DATAGRAM or len(idx) < BATCH_MIN:
+            continue
+        rec = np.frombuffer(
+            b"".join([datagrams[i] for i in idx]), dtype=_sample_record(n_values, tagged)
+        )
+        ok = (
+            (rec["magic"] == MAGIC)
+            & (rec["version"] == VERSION)
+            & (rec["type"] == int(MessageType.SAMPLE))
+            & (rec["length"] == _MASK.size + 4 * n_values)
+            & (((rec["flags"] & FLAG_HMAC) != 0) == tagged)
+        )
+        masks = rec["mask"]
+        values = rec["values"]
+        names: dict[int, tuple[str, ...]] = {}
+        for mask in np.unique(masks[ok]).tolist():
+            sel = ok & (masks == mask)
+            bounds = _bounds(mask)
+            if bounds is None or len(bounds[0]) != n_values:
+                ok &= ~sel
+                continue
+            lo, hi = bounds
+            # NaN compares false: a non-finite value fails the range check too
+            inside = ((values >= lo) & (values <= hi)).all(axis=1)
+            ok &= ~sel | inside
+            names[mask] = _layout(mask).names  # type: ignore[union-attr]
+        rows = np.flatnonzero(ok)
+        if rows.size == 0:
+            continue
+        end = HEADER_SIZE + _MASK.size + 4 * n_values
+        crcs = rec["crc"][rows].tolist()
+        cranes = rec["crane_id"][rows].tolist()
+        seqs = rec["sequence"][rows].tolist()
+        stamps = rec["stamp"][rows].tolist()
+        row_masks = masks[rows].tolist()
+        row_values = values[rows].tolist()
+        for r, crc, cid, seq, stamp, mask, vals in zip(
+            rows.tolist(), crcs, cranes, seqs, stamps, row_masks, row_values, strict=True
+        ):
+            data = datagrams[idx[r]]
+            if crc != zlib.crc32(data[:end]):
+                continue
+            if tagged:
+                tag = hmac.new(key, data[: end + _CRC.size], hashlib.sha256).digest()  # type: ignore[arg-type]
+                if not hmac.compare_digest(tag, data[end + _CRC.size :]):
+                    continue
+            out[idx[r]] = Sample(cid, seq, stamp / 1e6, dict(zip(names[mask], vals, strict=True)))
+    return [decode(d, key) if m is None else m for d, m in zip(datagrams, out, strict=True)]

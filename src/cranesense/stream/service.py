@@ -336,16 +336,22 @@ class CraneService:
     def _drain(self) -> None:
         # read everything waiting (up to a bound) before judging: the due cranes of one
         # wake-up then share one model step, where asyncio's transport reads one datagram
-        # per turn of the loop
-        rows: list[SampleRow] = []
+        # per turn of the loop; the batch is decoded in one pass (proto.decode_batch)
+        received = self.clock()  # at the wake-up: a datagram read later is not younger
+        datagrams: list[bytes] = []
+        recv = self._sock.recv  # type: ignore[union-attr]
         for _ in range(DRAIN):
             try:
-                data, _ = self._sock.recvfrom(proto.MAX_DATAGRAM + 1)  # type: ignore[union-attr]
+                datagrams.append(recv(proto.MAX_DATAGRAM + 1))
             except (BlockingIOError, InterruptedError):
                 break
             except OSError:
                 break
-            row = self._receive(data)
+        if not datagrams:
+            return
+        rows: list[SampleRow] = []
+        for msg in proto.decode_batch(datagrams, self.config.key):
+            row = self._admit(msg, received)
             if row is not None:
                 rows.append(row)
         if rows:
@@ -360,7 +366,10 @@ class CraneService:
     def _receive(self, data: bytes) -> SampleRow | None:
         """Check and hold one datagram; its store row if it was accepted."""
         received = self.clock()
-        msg = proto.decode(data, self.config.key)
+        return self._admit(proto.decode(data, self.config.key), received)
+
+    def _admit(self, msg: proto.Message | proto.Rejected, received: float) -> SampleRow | None:
+        """Hold one decoded datagram received at ``received``; its store row if accepted."""
         if isinstance(msg, proto.Rejected):
             self._reject(msg.reason.value)
             return None

@@ -1,0 +1,63 @@
+"""The service's receive path: a burst drained and batch-decoded counts as the scalar decoder."""
+
+from __future__ import annotations
+
+import asyncio
+from collections import Counter
+
+import numpy as np
+import pytest
+
+from cranesense.fusion.gap_estimator import RailGapEstimator
+from cranesense.store.database import SQLiteStore
+from cranesense.stream import protocol as proto
+from cranesense.stream.service import VERDICT_COLUMNS, CraneService, ServiceConfig
+from tests.stream.test_protocol_batch import KEY, datagrams
+
+LOOPBACK = "127.0.0.1"
+
+
+@pytest.mark.parametrize("key", [None, KEY])
+def test_a_burst_is_counted_as_the_scalar_decoder_counts_it(tmp_path, crane, key):
+    data = datagrams(np.random.default_rng(5), 400, key)
+    expected: Counter[str] = Counter()
+    valid = 0
+    for msg in (proto.decode(d, key) for d in data):
+        if isinstance(msg, proto.Rejected):
+            expected[msg.reason.value] += 1
+        elif isinstance(msg, proto.Sample):
+            valid += 1
+        else:
+            expected["unexpected_type"] += 1
+
+    async def main():
+        store = SQLiteStore(
+            tmp_path / "svc.db", [c.name for c in proto.CHANNELS], list(VERDICT_COLUMNS)
+        )
+        service = CraneService(
+            RailGapEstimator(crane),
+            crane,
+            store,
+            ServiceConfig(listen=(LOOPBACK, 0), http=None, key=key, stale_periods=1e3),
+        )
+        await service.start()
+        loop = asyncio.get_running_loop()
+        raw, _ = await loop.create_datagram_endpoint(
+            asyncio.DatagramProtocol, remote_addr=service.listen_address
+        )
+        for d in data:  # one burst: the reader finds many waiting and drains them together
+            raw.sendto(d)
+        deadline = loop.time() + 20
+        while service.accepted + sum(service.rejections.values()) < len(data):
+            if loop.time() > deadline:
+                break
+            await asyncio.sleep(0.02)
+        raw.close()
+        got = (service.accepted, dict(service.rejections))
+        await service.stop()
+        store.close()
+        return got
+
+    accepted, rejections = asyncio.run(main())
+    assert accepted == valid >= 400
+    assert rejections == dict(expected)
