@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import copy
+import logging
 import math
 import multiprocessing
 import os
@@ -28,6 +29,8 @@ import numpy as np
 
 from cranesense.fusion.verify import project_on_balance
 from cranesense.surrogate import SurrogateRegressor, read_dataset
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -402,13 +405,24 @@ class RetrainQueue:
         self._thread.start()
 
     def _serve(self) -> None:
-        pool = self._pool = self._new_pool()
+        pool: cf.Executor | None = None
         while True:
             with self._cond:
-                while not self._pending and not self._closed:
+                while pool is not None and not self._pending and not self._closed:
                     self._cond.wait()
                 if self._closed:
                     break
+            if pool is None:
+                try:
+                    pool = self._pool = self._new_pool()
+                except Exception as exc:  # cannot start a worker: each request is told
+                    log.warning("retraining worker did not start: %s", exc)
+                    self._fail_pending(exc)
+                    time.sleep(1.0)
+                    continue
+            with self._cond:
+                if not self._pending:
+                    continue
                 key = next(iter(self._pending))
                 job = self._pending.pop(key)
                 self._running = key
@@ -417,8 +431,8 @@ class RetrainQueue:
             except cf.BrokenExecutor as exc:
                 out = WorkerDied(f"the retraining worker died ({exc}); restarted")
                 pool.shutdown(wait=False, cancel_futures=True)
+                pool = None  # a new one at the top of the loop
                 if not self._closed:
-                    pool = self._pool = self._new_pool()
                     self.restarts += 1
             except BaseException as exc:  # the trainer's own failure goes to its crane
                 out = exc
@@ -427,7 +441,14 @@ class RetrainQueue:
                 self.jobs_run += 1
                 self._done.append((key, out))
                 self._cond.notify_all()
-        pool.shutdown(wait=False, cancel_futures=True)
+        if pool is not None:
+            pool.shutdown(wait=False, cancel_futures=True)
+
+    def _fail_pending(self, exc: BaseException) -> None:
+        with self._cond:
+            failed, self._pending = self._pending, {}
+            self._done.extend((key, exc) for key in failed)
+            self._cond.notify_all()
 
     # -- the queue ------------------------------------------------------------------------
     def submit(self, key: int, job: RetrainJob) -> bool:
