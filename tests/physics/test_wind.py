@@ -250,3 +250,14 @@ def test_beaufort_sigma() -> None:
     for bad in (4, 13):
         with pytest.raises(ValueError, match=str(bad)):
             beaufort_sigma(bad)
+
+
+def test_speed_factor_profiles() -> None:
+    from cranesense.physics.wind import speed_factor
+
+    assert speed_factor("none", 30.0, 10.0) == 1.0
+    assert abs(speed_factor("gbt3811", 30.0, 10.0) ** 2 - height_factor(30.0)) < 1e-12
+    assert abs(speed_factor("power", 40.0, 10.0, 0.5) - 2.0) < 1e-12
+    assert speed_factor("power", 10.0, 10.0) == 1.0
+    with pytest.raises(ValueError, match="height_profile"):
+        speed_factor("log", 30.0, 10.0)

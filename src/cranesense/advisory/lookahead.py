@@ -33,7 +33,7 @@ from cranesense.physics.simulation import (
     on_open_rails,
     simulate_batch,
 )
-from cranesense.physics.wind import height_factor
+from cranesense.physics.wind import speed_factor
 from cranesense.spec import WHEELS, CraneSpec, SafetyLimits, parse_scenario
 
 OUTPUT_RATE = 50.0
@@ -273,9 +273,10 @@ class LookAhead:
 
     def _wind_factor(self) -> float:
         ae = self.crane.aerodynamics
-        if not ae.height_factor:
-            return 1.0
-        return math.sqrt(height_factor(ae.trolley_elevation, ae.reference_height))
+        return speed_factor(
+            ae.height_profile, self.crane.gantry.rail_height, ae.reference_height,
+            ae.profile_exponent,
+        )  # fmt: skip
 
     # -- running --------------------------------------------------------------------------
 

@@ -16,7 +16,7 @@ from cranesense.physics import model as m
 from cranesense.physics.integrators import RK4, ScipyReference
 from cranesense.physics.swing import SWING_VARIANTS
 from cranesense.physics.trolley import bilateral_compliance, static_wheel_loads, wheel_offsets
-from cranesense.physics.wind import gust_series, height_factor
+from cranesense.physics.wind import gust_series, speed_factor
 from cranesense.spec import WHEELS, Buffer, CraneSpec, Scenario, check_fits, load_crane
 
 INPUT_STEP = 0.01
@@ -107,10 +107,9 @@ def build(crane: CraneSpec, scenario: Scenario) -> Setup:
     p[m.CA_PY] = ae.drag_coefficient_gate * (area_y + ho.lifting_beam_area_y)
     p[m.CA_GY] = ae.drag_coefficient_gantry * ga.windward_area_y
     p[m.WCOS], p[m.WSIN] = np.cos(scenario.wind.direction), np.sin(scenario.wind.direction)
-    p[m.WFACTOR] = (
-        np.sqrt(height_factor(ae.trolley_elevation, ae.reference_height))
-        if ae.height_factor
-        else 1.0
+    # trolley and hoisted load at the girder's height, as before the portal
+    p[m.WFACTOR] = speed_factor(
+        ae.height_profile, ga.rail_height, ae.reference_height, ae.profile_exponent
     )
     p[m.BRAKE_T] = 1.0 if scenario.trolley.brake else 0.0
     p[m.BRAKE_G] = 1.0 if scenario.gantry.brake else 0.0
@@ -143,7 +142,7 @@ def build(crane: CraneSpec, scenario: Scenario) -> Setup:
         wind.mean_speed(t_in),
         wind.intensity,
         scenario.seed,
-        height=ae.trolley_elevation,
+        height=ga.rail_height,
         paper_bandwidth=wind.paper_bandwidth,
     )
 

@@ -107,6 +107,33 @@ def height_factor(height: ArrayLike, reference_height: float = 10.0) -> np.ndarr
     return _out((((h / reference_height) ** 0.14 + 0.4) / 1.4) ** 2)
 
 
+def speed_factor(
+    profile: str, height: float, reference_height: float, exponent: float = 0.14
+) -> float:
+    """Wind speed at ``height`` over the scenario's speed at ``reference_height`` [-].
+
+    Parameters
+    ----------
+    profile : {"none", "gbt3811", "power"}
+        ``none``: the scenario's speed at every height (it is the speed at the crane);
+        ``gbt3811``: the square root of the pressure factor :func:`height_factor`;
+        ``power``: ``(h / h_ref)**exponent``.
+    height, reference_height : float
+        Heights above the ground rails [m].
+    exponent : float, optional
+        Power-law exponent (``power`` only).
+    """
+    if profile == "none":
+        return 1.0
+    if profile == "gbt3811":
+        return float(np.sqrt(height_factor(height, reference_height)))
+    if profile == "power":
+        if reference_height <= 0 or height < 0:
+            raise ValueError(f"heights must be >= 0 (reference > 0), got {height!r}")
+        return float((height / reference_height) ** exponent)
+    raise ValueError(f"height_profile must be 'none', 'gbt3811' or 'power', got {profile!r}")
+
+
 def kaimal_spectrum(
     f: ArrayLike, sigma: float, mean_speed: float, height: float
 ) -> np.ndarray | float:

@@ -2,7 +2,7 @@
 
 Closed forms from the crane spec alone, shared by the offline assessment, the service and the
 tests that hold the simulations to them. The wind speed is the speed at the crane (an
-anemometer on the girder, or a scenario's speed with the preset's ``height_factor = false``).
+anemometer on the girder, or a scenario's speed with the preset's ``height_profile = "none"``).
 
 * Wind along a carriage's rails: ``F = 0.5 rho v^2 sum(C A)`` times ``cos(dir) |cos(dir)|``
   (trolley, along ``x``: trolley, lifting beam and gate) or ``sin(dir) |sin(dir)|`` (gantry,

@@ -3,7 +3,10 @@
 All values are SI: m, kg, N, N/m, N*s/m, kg*m^2, Pa, m^2, rad. Each field declares its unit in
 ``json_schema_extra["unit"]``; a crane file that states a unit must state exactly that one.
 Positions on the trolley are measured from the centre of the wheel rectangle at rail-top level:
-``x`` forward (front = +x), ``y`` to the left (the ``L`` wheels), ``z`` up.
+``x`` forward (front = +x), ``y`` to the left (the ``L`` wheels), ``z`` up. Positions on the
+gantry from the centre of its four corners at ground-rail level: ``x`` across the ground rails
+(rail ``A`` at ``-span/2``, ``B`` at ``+span/2``; the trolley's ``x`` is from mid-span), ``y``
+along them (end ``1`` at ``-base/2``, ``2`` at ``+base/2``), ``z`` up.
 """
 
 from __future__ import annotations
@@ -16,6 +19,13 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 WHEELS: tuple[str, ...] = ("FL", "FR", "RL", "RR")
 """Trolley wheel names: front (+x) / rear, left (+y) / right."""
+
+CORNERS: tuple[str, ...] = ("A1", "A2", "B1", "B2")
+"""Gantry corners (one bogie each): rail ``A`` at -x, ``B`` at +x; end ``1`` at -y, ``2`` at +y."""
+
+HEIGHT_PROFILES: tuple[str, ...] = ("none", "gbt3811", "power")
+"""Wind speed height profiles: the scenario's speed everywhere, the GB/T 3811 style pressure
+factor, a power law."""
 
 
 def _q(unit: str, description: str, **bounds: float) -> Any:
@@ -163,8 +173,66 @@ class Gantry(_Group):
         TravelRange | None, _q("m", "[min, max] position along the rails (None: unbounded)")
     ] = None
     buffer: Buffer | None = None
+    rail_height: Annotated[
+        float, _q("m", "girder rail top above the ground rails (the trolley's elevation)", gt=0)
+    ]
+    # the portal: all of these or none (an older file without them has no portal model)
+    span: Annotated[
+        float | None, _q("m", "distance between the two ground rails A and B (along x)", gt=0)
+    ] = None
+    base: Annotated[
+        float | None,
+        _q("m", "distance between the two bogies of one leg, ends 1 and 2 (along y)", gt=0),
+    ] = None
+    cm_height: Annotated[
+        float | None, _q("m", "structure's centre of mass above the ground rails", gt=0)
+    ] = None
+    cp_height_x: Annotated[
+        float | None,
+        _q("m", "height of the wind resultant on the structure for wind along x", gt=0),
+    ] = None
+    cp_height_y: Annotated[
+        float | None,
+        _q("m", "height of the wind resultant on the structure for wind along y", gt=0),
+    ] = None
+    sway_frequency_x: Annotated[
+        float | None, _q("Hz", "first sway frequency of the portal across the rails (x)", gt=0)
+    ] = None
+    sway_frequency_y: Annotated[
+        float | None, _q("Hz", "first sway frequency of the portal along the rails (y)", gt=0)
+    ] = None
+    sway_damping_x: Annotated[
+        float | None, _q("1", "damping of the sway across the rails, fraction of critical", ge=0)
+    ] = None
+    sway_damping_y: Annotated[
+        float | None, _q("1", "damping of the sway along the rails, fraction of critical", ge=0)
+    ] = None
+    corner_wheels: Annotated[int | None, _q("1", "travel wheels at each corner", ge=1)] = None
+    corner_stiffness: Annotated[
+        float | None,
+        _q("N/m", "vertical stiffness of one corner: wheels, bogie and leg in series", gt=0),
+    ] = None
+    corner_damping_ratio: Annotated[
+        float, _q("1", "damping of a corner support, fraction of critical", ge=0)
+    ] = 0.05
 
     _travel = field_validator("travel_range")(classmethod(lambda cls, v: _check_range(v)))
+
+    @model_validator(mode="after")
+    def _check_portal(self) -> Gantry:
+        given = [f for f in PORTAL_FIELDS if getattr(self, f) is not None]
+        if given and len(given) != len(PORTAL_FIELDS):
+            missing = [f for f in PORTAL_FIELDS if getattr(self, f) is None]
+            raise ValueError(
+                f"gantry.{given[0]} = {getattr(self, given[0])!r} is given but "
+                f"gantry.{missing[0]} is not: the portal needs all of {list(PORTAL_FIELDS)}"
+            )
+        return self
+
+    @property
+    def has_portal(self) -> bool:
+        """True where the file describes the portal (span, base, sway, corners)."""
+        return self.span is not None
 
     @property
     def brakes(self) -> float:
@@ -175,6 +243,22 @@ class Gantry(_Group):
     def kinetic_friction(self) -> float:
         """Sliding friction of a braked wheel (the adhesion where the file gives none)."""
         return self.adhesion if self.sliding_friction is None else self.sliding_friction
+
+
+PORTAL_FIELDS: tuple[str, ...] = (
+    "span",
+    "base",
+    "cm_height",
+    "cp_height_x",
+    "cp_height_y",
+    "sway_frequency_x",
+    "sway_frequency_y",
+    "sway_damping_x",
+    "sway_damping_y",
+    "corner_wheels",
+    "corner_stiffness",
+)
+"""The ``[gantry]`` values the portal model needs, all together."""
 
 
 class Hoist(_Group):
@@ -203,10 +287,15 @@ class Aerodynamics(_Group):
     ]
     drag_coefficient_gantry: Annotated[float, _q("1", "wind force coefficient of the gantry", ge=0)]
     reference_height: Annotated[float, _q("m", "height at which the scenario wind is given", gt=0)]
-    trolley_elevation: Annotated[
-        float, _q("m", "rail-top height of the trolley above ground", gt=0)
-    ]
-    height_factor: bool = False
+    height_profile: Literal["none", "gbt3811", "power"] = "none"
+    profile_exponent: Annotated[
+        float, _q("1", "exponent of the power-law profile v(z) = v_ref (z / z_ref)**a", ge=0)
+    ] = 0.14
+
+    @property
+    def height_factor(self) -> bool:
+        """True where the wind speed varies with height (the older ``height_factor`` key)."""
+        return self.height_profile != "none"
 
 
 class SafetyLimits(_Group):
@@ -238,6 +327,18 @@ class SafetyLimits(_Group):
     disagreement_cycles: Annotated[
         int, _q("1", "verification cycles an estimate may disagree with a sensor", ge=1)
     ] = 3
+    corner_load_warning: Annotated[
+        float, _q("1", "corner-load change against its static load that warns", gt=0, lt=1)
+    ] = 0.10
+    corner_load_alarm: Annotated[
+        float, _q("1", "corner-load change against its static load that alarms", gt=0, le=1)
+    ] = 0.20
+    stability_margin_warning: Annotated[
+        float, _q("1", "stabilising over overturning moment that warns", gt=1)
+    ] = 1.0 / 0.9
+    stability_margin_alarm: Annotated[
+        float, _q("1", "stabilising over overturning moment at or below which it is DANGER", gt=0)
+    ] = 1.0
 
     @model_validator(mode="after")
     def _check(self) -> SafetyLimits:
@@ -250,6 +351,16 @@ class SafetyLimits(_Group):
             raise ValueError(
                 f"wheel_load_alarm ({self.wheel_load_alarm}) must exceed "
                 f"wheel_load_warning ({self.wheel_load_warning})"
+            )
+        if self.corner_load_alarm <= self.corner_load_warning:
+            raise ValueError(
+                f"corner_load_alarm ({self.corner_load_alarm}) must exceed "
+                f"corner_load_warning ({self.corner_load_warning})"
+            )
+        if self.stability_margin_warning <= self.stability_margin_alarm:
+            raise ValueError(
+                f"stability_margin_warning ({self.stability_margin_warning}) must exceed "
+                f"stability_margin_alarm ({self.stability_margin_alarm})"
             )
         return self
 
@@ -330,6 +441,21 @@ class CraneSpec(_Group):
     advisory: Advisory = Advisory()
     provenance: dict[str, str] = Field(default_factory=dict)
 
+    @model_validator(mode="before")
+    @classmethod
+    def _older_keys(cls, data: Any) -> Any:
+        return migrate_older_keys(data) if isinstance(data, dict) else data
+
+    @model_validator(mode="after")
+    def _check_trolley_on_span(self) -> CraneSpec:
+        span, travel = self.gantry.span, self.trolley.travel_range
+        if span is not None and travel is not None and max(-travel[0], travel[1]) >= span / 2:
+            raise ValueError(
+                f"trolley.travel_range = {list(travel)} reaches beyond the ground rails "
+                f"at +-{span / 2:g} m (gantry.span = {span:g})"
+            )
+        return self
+
     def values(self) -> dict[str, Any]:
         """Every value, keyed as in a crane file, without provenance."""
         return self.model_dump(mode="json", exclude={"provenance"})
@@ -362,3 +488,49 @@ class CraneSpec(_Group):
                 provenance[f"{group}.{key}"] = "override"
         data["provenance"] = provenance
         return CraneSpec.model_validate(data)
+
+
+def _plain(value: Any) -> Any:
+    """A ``{value, unit, source}`` table's value (older keys are not unwrapped by the loader)."""
+    return value["value"] if isinstance(value, dict) and "value" in value else value
+
+
+def migrate_older_keys(data: dict[str, Any]) -> dict[str, Any]:
+    """Read the keys of older crane files into today's, without changing their meaning.
+
+    * ``[aerodynamics] trolley_elevation`` (the girder rail's height) is ``[gantry]
+      rail_height``; a file giving both must give the same value.
+    * ``[aerodynamics] height_factor = false`` is ``height_profile = "none"``, ``true`` is
+      ``"gbt3811"`` (the factor it switched on); a file giving both must agree.
+
+    Returns a new mapping; ``data`` is not changed. Raises ValueError naming the keys where
+    an older and a newer key disagree.
+    """
+    aero = data.get("aerodynamics")
+    if not isinstance(aero, dict) or not ("trolley_elevation" in aero or "height_factor" in aero):
+        return data
+    out = dict(data)
+    aero = dict(aero)
+    out["aerodynamics"] = aero
+    if "trolley_elevation" in aero:
+        elevation = _plain(aero.pop("trolley_elevation"))
+        gantry = dict(out.get("gantry") or {})
+        if "rail_height" in gantry and _plain(gantry["rail_height"]) != elevation:
+            raise ValueError(
+                f"aerodynamics.trolley_elevation = {elevation!r} disagrees with "
+                f"gantry.rail_height = {_plain(gantry['rail_height'])!r} (give rail_height only)"
+            )
+        gantry.setdefault("rail_height", elevation)
+        out["gantry"] = gantry
+    if "height_factor" in aero:
+        flag = _plain(aero.pop("height_factor"))
+        if not isinstance(flag, bool):
+            raise ValueError(f"aerodynamics.height_factor = {flag!r}: must be true or false")
+        profile = "gbt3811" if flag else "none"
+        if "height_profile" in aero and _plain(aero["height_profile"]) != profile:
+            raise ValueError(
+                f"aerodynamics.height_factor = {str(flag).lower()} disagrees with "
+                f"height_profile = {_plain(aero['height_profile'])!r} (give height_profile only)"
+            )
+        aero.setdefault("height_profile", profile)
+    return out

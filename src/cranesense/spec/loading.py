@@ -123,11 +123,29 @@ def parse_crane(
     """Validate a crane parameter mapping (as read from TOML) into a :class:`CraneSpec`."""
     values, provenance = unwrap_values(CraneSpec, data, source, default_provenance)
     values.pop("provenance", None)
+    _older_provenance(data, provenance, default_provenance)
     try:
         spec = CraneSpec.model_validate(values)
     except ValidationError as exc:
         raise SpecError(format_validation_error(source, exc, values)) from None
     return spec.model_copy(update={"provenance": provenance})
+
+
+_OLDER_KEYS = (
+    ("aerodynamics", "trolley_elevation", "gantry", "rail_height"),
+    ("aerodynamics", "height_factor", "aerodynamics", "height_profile"),
+)
+"""Keys of older crane files and the keys that took them over (see ``migrate_older_keys``)."""
+
+
+def _older_provenance(data: dict[str, Any], provenance: dict[str, str], default: str) -> None:
+    """Give a key read from an older one the older key's provenance."""
+    for group, key, new_group, new_key in _OLDER_KEYS:
+        raw = (data.get(group) or {}).get(key) if isinstance(data.get(group), dict) else None
+        if raw is None or new_key in (data.get(new_group) or {}):
+            continue
+        where = raw.get("source", default) if isinstance(raw, dict) else default
+        provenance[f"{new_group}.{new_key}"] = f"{where} (read from {group}.{key})"
 
 
 def crane_presets() -> list[str]:
