@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from cranesense.spec import CraneSpec, Scenario, parse_scenario
+from cranesense.spec.crane import PORTAL_FIELDS
 
 G = 9.80665
 
@@ -62,3 +63,15 @@ def point_crane(crane: CraneSpec) -> CraneSpec:
         trolley={"windward_area_x": 0.0, "windward_area_y": 0.0, "rolling_resistance": 0.0},
         gantry={"windward_area_y": 0.0},
     )
+
+
+def without_portal(crane: CraneSpec) -> CraneSpec:
+    """The crane with its girder rails on a rigid gantry (no portal model): for the trolley's
+    own dynamics, apart from the portal's sway and rocking under it."""
+    return crane.with_values(gantry=dict.fromkeys(PORTAL_FIELDS))
+
+
+@pytest.fixture(scope="session")
+def rigid_gantry(crane: CraneSpec) -> CraneSpec:
+    """The preset without its portal (:func:`without_portal`)."""
+    return without_portal(crane)

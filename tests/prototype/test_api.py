@@ -10,6 +10,7 @@ from cranesense.physics.simulation import SimulationError, nominal_wheel_loads
 from cranesense.physics.simulation import simulate as simulate_reduced
 from cranesense.prototype import simulate, simulate_batch
 from cranesense.prototype.model import PrototypeModel
+from cranesense.prototype.portal import PORTAL_CHANNELS
 from cranesense.prototype.simulation import run_models
 from cranesense.spec import load_scenario
 
@@ -25,7 +26,8 @@ def test_channels_grid_and_nominal_loads_are_the_reduced_models(crane, short_haz
     proto = simulate(short_hazard, crane)
     reduced = simulate_reduced(short_hazard, crane)
     assert proto.model == "prototype" and reduced.model == "reduced"
-    assert list(proto.channels) == list(CHANNELS)
+    # the reduced model's channels, then the portal's (the reduced model's own once it has them)
+    assert list(proto.channels) == list(dict.fromkeys((*CHANNELS, *PORTAL_CHANNELS)))
     np.testing.assert_allclose(proto.time, reduced.time, atol=1e-9)
     assert proto.nominal_wheel_load == nominal_wheel_loads(crane, short_hazard)
     for name, values in proto.channels.items():

@@ -6,6 +6,7 @@ import numpy as np
 from typer.testing import CliRunner
 
 from cranesense.cli.main import app
+from cranesense.prototype.portal import PORTAL_CHANNELS
 from cranesense.store import read_run
 
 SCENARIO = """
@@ -38,7 +39,11 @@ def test_prototype_writes_the_reduced_models_columns(tmp_path):
         assert "101 samples" in result.stdout
         files[model] = read_run(out)
     (reduced, meta_r), (proto, meta_p) = files["reduced"], files["prototype"]
-    assert list(proto) == list(reduced)
+    # the same columns; the portal's too, once the reduced model has them
+    assert [c for c in proto if c not in PORTAL_CHANNELS] == [
+        c for c in reduced if c not in PORTAL_CHANNELS
+    ]
+    assert set(PORTAL_CHANNELS) <= set(proto)
     assert meta_p["cranesense.model"] == "prototype" and meta_r["cranesense.model"] == "reduced"
     assert meta_p["cranesense.nominal_wheel_load"] == meta_r["cranesense.nominal_wheel_load"]
     np.testing.assert_allclose(proto["time"], reduced["time"], atol=1e-9)

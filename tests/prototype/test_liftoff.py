@@ -14,17 +14,18 @@ from cranesense.prototype import simulate
 from cranesense.prototype.liftoff import LIFT_GAP, lifted, liftoff_times
 from cranesense.spec import WHEELS
 
-from .conftest import G, still
+from .conftest import G, still, without_portal
 
 
 @pytest.fixture(scope="module")
 def tipping(crane):
-    """A lateral wind on the trolley alone, ramped slowly past its tipping point.
+    """A lateral wind on the trolley alone, ramped slowly past its tipping point, on a rigid
+    gantry (the 180 m/s the test needs would sway the portal far beyond any real storm).
 
     The empty beam carries no wind area, the braked gantry none either. Friction gives way at
     about 65 m/s and the trolley slides onto its leeward flanges; lift-off is due at 159 m/s.
     """
-    quiet = crane.with_values(
+    quiet = without_portal(crane).with_values(
         hoist={"lifting_beam_area_x": 0.0, "lifting_beam_area_y": 0.0},
         gantry={"windward_area_y": 0.0},
     )

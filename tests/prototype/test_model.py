@@ -26,7 +26,7 @@ def test_mjcf_follows_the_spec(crane):
     np.testing.assert_allclose(fl - rr, [2.8, 3.4, 0.0], atol=1e-12)
     # every contact is an explicit pair: no geom collides on its own
     assert not m.geom_contype.any() and not m.geom_conaffinity.any()
-    assert m.npair == 4 + 8
+    assert m.npair == 4 + 8 + 4  # wheels, flange guides, the portal's corners
     gate = payload_geometry(crane, still())
     assert gate.gate[1] * gate.gate[2] == pytest.approx(crane.gate.area_x)
     assert gate.gate[0] * gate.gate[2] == pytest.approx(crane.gate.area_y)
@@ -105,8 +105,10 @@ def test_settled_rail_shares_the_load_as_the_statics_say(crane):
 
 
 @pytest.mark.parametrize("impedance", [0.05, 0.9])
-def test_heave_rings_at_the_spring_with_the_added_mass(crane, impedance):
-    """The contact's consequence: the heave frequency is the spring's with ``1 / R`` added."""
+def test_heave_rings_at_the_spring_with_the_added_mass(rigid_gantry, impedance):
+    """The contact's consequence: the heave frequency is the spring's with ``1 / R`` added
+    (on a rigid gantry: the portal's own heave on its corners would couple in)."""
+    crane = rigid_gantry
     sc = still(duration=0.5, output_rate=1000.0, payload={"mass": 0.0})
     # a soft rope: the hanging beam does not take part (as in the reduced model)
     pm = PrototypeModel(crane, sc, PrototypeOptions(impedance=impedance, rope_rigidity=1e5))

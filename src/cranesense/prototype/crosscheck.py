@@ -6,7 +6,10 @@ lateral offset in metres, the swing angles in radians. Impact transients (a whee
 meeting its rail in either run, and :data:`TRANSIENT_WINDOW` around it) are left out of the
 wheel-load figure and reported apart. The carriage scenarios are measured by their events:
 the end buffer's force peak, its stroke and the impact speed (:func:`impact`), and the time a
-braked carriage starts to slide (:func:`slide_onset`). SI units.
+braked carriage starts to slide (:func:`slide_onset`). The whole-crane scenarios
+(:func:`portal_scenarios`) are measured on the portal's corner loads, RMS relative to each
+corner's nominal (static) load (:func:`portal_agreement`), against the other model or against
+the closed-form statics of the run's own loads (:func:`corner_statics`). SI units.
 """
 
 from __future__ import annotations
@@ -16,9 +19,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cranesense.physics.simulation import RunResult
+from cranesense.physics.simulation import RunResult, payload_mass
+from cranesense.physics.wind import speed_factor
 from cranesense.prototype.liftoff import LOAD_FLOOR
-from cranesense.spec import WHEELS, Scenario, load_scenario
+from cranesense.prototype.portal import (
+    CORNER_SIGNS,
+    portal_layout,
+    static_corner_loads,
+    sway_hinges,
+)
+from cranesense.spec import WHEELS, CraneSpec, Scenario, load_scenario
+from cranesense.spec.crane import CORNERS
 
 TRANSIENT_WINDOW = 0.1
 """Time [s] either side of a wheel's contact change left out as an impact transient."""
@@ -222,3 +233,161 @@ def agreement(reduced: RunResult, prototype: RunResult) -> Agreement:
 
 def _rms(x: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.square(x))))
+
+
+PORTAL_SCENARIOS: tuple[str, ...] = ("portal-traverse", "portal-crosswind", "portal-storm-rails")
+"""The built-in whole-crane scenarios of the portal's cross-check."""
+
+
+def portal_scenarios() -> list[Scenario]:
+    """The whole-crane scenarios: the trolley traversing the span with the 20 t gate in calm
+    air, a crosswind on the parked portal, a storm along the rails on brakes and clamps (the
+    scenario files ``portal-*.toml`` say more)."""
+    return [load_scenario(name) for name in PORTAL_SCENARIOS]
+
+
+def nominal_corner_loads(crane: CraneSpec, scenario: Scenario) -> dict[str, float]:
+    """Static corner loads at rest, no wind, the trolley where the scenario starts it with its
+    load hanging [N]."""
+    ga, tr = crane.gantry, crane.trolley
+    g = crane.environment.gravity
+    hung = payload_mass(crane, scenario) * g
+    x0 = scenario.trolley.position0
+    moment_x = tr.mass * g * (x0 + tr.cm_offset_x) + hung * (x0 + tr.sheave_offset_x)
+    moment_y = tr.mass * g * tr.cm_offset_y + hung * tr.sheave_offset_y
+    weight = ga.mass * g + tr.mass * g + hung
+    loads = static_corner_loads(ga.span, ga.base, weight, moment_x, moment_y)
+    return dict(zip(CORNERS, loads.tolist(), strict=True))
+
+
+def corner_statics(run: RunResult, sway_inertia: bool = True) -> np.ndarray:
+    """Closed-form quasi-static corner loads (A1, A2, B1, B2) of a run, ``(n, 4)`` [N].
+
+    The rigid portal on four equal supports (:func:`static_corner_loads`) under the loads
+    the run itself reports, sample by sample: the structure's weight at its centre; the
+    trolley's where it stands, with its inertia along the girder at its centre of mass; the
+    swaying frame's inertia from the sway channels (``I psi''`` about the hinges and the
+    shear at their height, ``psi`` the sway over the hinges' height below the girder); the
+    rope's pull at the drum (its tension along the measured swing angles); the wind's drag
+    ``C q A`` on the structure and the trolley at their centres of pressure (the gust of the
+    ``wind_speed`` channel, still air at the bodies); the gantry's end buffer at its height.
+    Left out: the base's rocking inertia, the P-delta of the sway. ``sway_inertia=False``
+    leaves out the frame's inertia too: plain quasi-statics, whose difference from the run is
+    the portal's dynamic response.
+    """
+    crane, sc = run.crane, run.scenario
+    ga, tr, ae = crane.gantry, crane.trolley, crane.aerodynamics
+    g = crane.environment.gravity
+    h = ga.rail_height
+    x = run["trolley_x"]
+    tension, theta, phi = run["rope_tension"], run["theta"], run["phi"]
+    down = tension * np.cos(theta) * np.cos(phi)
+    pull_x = tension * np.sin(theta) * np.cos(phi)
+    pull_y = tension * np.sin(phi)
+    # the wind channel is the gust at the girder; the structure's at its centres of pressure
+    at_rail = speed_factor(ae.height_profile, h, ae.reference_height, ae.profile_exponent)
+    gust = run["wind_speed"] / at_rail
+    ux, uy = gust * math.cos(sc.wind.direction), gust * math.sin(sc.wind.direction)
+
+    def drag(area: float, u: np.ndarray) -> np.ndarray:
+        return 0.5 * ae.air_density * area * u * np.abs(u)
+
+    def factor(height: float) -> float:
+        return speed_factor(ae.height_profile, height, ae.reference_height, ae.profile_exponent)
+
+    cg = ae.drag_coefficient_gantry
+    ct = ae.drag_coefficient_trolley
+    f_gx = drag(cg * ga.windward_area_x, ux * factor(ga.cp_height_x))
+    f_gy = drag(cg * ga.windward_area_y, uy * factor(ga.cp_height_y))
+    f_tx = drag(ct * tr.windward_area_x, ux * at_rail)
+    f_ty = drag(ct * tr.windward_area_y, uy * at_rail)
+    m_t = tr.mass
+    moment_x = (
+        m_t * g * (x + tr.cm_offset_x)
+        + down * (x + tr.sheave_offset_x)
+        + f_gx * ga.cp_height_x
+        + f_tx * (h + tr.cp_height)
+        + pull_x * (h + tr.sheave_height)
+        - m_t * run["trolley_accel"] * (h + tr.cm_height)
+    )
+    buffer = 0.0 if ga.buffer is None else ga.buffer.height
+    pos = run["gantry_y"]
+    mid = 0.0 if ga.travel_range is None else 0.5 * sum(ga.travel_range)
+    # a buffer pushes the gantry back from the end it has reached
+    push = -np.sign(pos - mid) * run["buffer_force_gantry"]
+    moment_y = (
+        m_t * g * tr.cm_offset_y
+        + down * tr.sheave_offset_y
+        + f_gy * ga.cp_height_y
+        + f_ty * (h + tr.cp_height)
+        + pull_y * (h + tr.sheave_height)
+        + push * buffer
+    )
+    # the swaying frame's inertia (legs, girder, trolley turning on the hinges, rate of the
+    # sway channel twice differentiated) and the shear it puts on the base at the hinges
+    lay = portal_layout(crane)
+    hinges = sway_hinges(crane, lay)
+    arm = lay.rail_height - lay.hinge_height
+    for axis in ("x", "y") if sway_inertia else ():
+        hinge = hinges[axis]
+        angle = run[f"gantry_sway_{axis}"] / arm
+        accel = np.gradient(np.gradient(angle, run.time), run.time)
+        inertial = (hinge.inertia + lay.hinge_height * hinge.weight_moment / g) * accel
+        if axis == "x":
+            moment_x = moment_x - inertial
+        else:
+            moment_y = moment_y - inertial
+    weight = (ga.mass + m_t) * g + down
+    a2, b2 = (ga.span / 2.0) ** 2, (ga.base / 2.0) ** 2
+    corners = CORNER_SIGNS * np.array([ga.span / 2.0, ga.base / 2.0])
+    return (
+        weight[:, None] / 4.0
+        + moment_x[:, None] * corners[:, 0] / (4.0 * a2)
+        + moment_y[:, None] * corners[:, 1] / (4.0 * b2)
+    )
+
+
+@dataclass(frozen=True)
+class PortalAgreement:
+    """How closely two sets of corner loads of one scenario agree.
+
+    Attributes
+    ----------
+    scenario
+        Its name.
+    corner_load
+        Per corner, RMS difference relative to its nominal load (:func:`nominal_corner_loads`)
+        [-].
+    corner_load_max
+        Per corner, largest difference relative to its nominal load [-].
+    change
+        Per corner, the largest change of the first set's load from its nominal [-]: the
+        scale of what the scenario does to the corners.
+    """
+
+    scenario: str
+    corner_load: dict[str, float]
+    corner_load_max: dict[str, float]
+    change: dict[str, float]
+
+
+def portal_agreement(
+    run: RunResult, other: RunResult | np.ndarray, nominal: dict[str, float] | None = None
+) -> PortalAgreement:
+    """The agreement of ``run``'s corner loads with ``other``'s: a run of the same scenario on
+    the other model, or corner loads ``(n, 4)`` such as :func:`corner_statics`."""
+    nominal = nominal if nominal is not None else nominal_corner_loads(run.crane, run.scenario)
+    mine = np.column_stack([run[f"gantry_load_{c}"] for c in CORNERS])
+    if isinstance(other, RunResult):
+        if other.time.shape != run.time.shape or not np.allclose(other.time, run.time):
+            raise ValueError("the two runs are not on the same time grid")
+        theirs = np.column_stack([other[f"gantry_load_{c}"] for c in CORNERS])
+    else:
+        theirs = np.asarray(other, dtype=float)
+    rel, rel_max, change = {}, {}, {}
+    for i, c in enumerate(CORNERS):
+        diff = (mine[:, i] - theirs[:, i]) / nominal[c]
+        rel[c] = _rms(diff)
+        rel_max[c] = float(np.max(np.abs(diff)))
+        change[c] = float(np.max(np.abs(mine[:, i] / nominal[c] - 1.0)))
+    return PortalAgreement(run.scenario.name, rel, rel_max, change)

@@ -45,7 +45,9 @@ import numpy as np
 from cranesense.physics.simulation import payload_mass
 from cranesense.physics.trolley import WHEEL_SIGNS
 from cranesense.prototype.options import PrototypeOptions
+from cranesense.prototype.portal import PortalLayout, portal_layout, sway_hinges
 from cranesense.spec import WHEELS, CraneSpec, Scenario
+from cranesense.spec.crane import CORNERS
 
 RAIL_HALF_WIDTH = 0.04
 """Half width of a rail head [m] (the wheel's sphere touches its top face only)."""
@@ -264,13 +266,17 @@ def generate_mjcf(
         frictionloss=ga.rolling_resistance * g * (ga.mass + tr.mass + pg.mass),
         **brake,
     )
-    _sub(gantry, "inertial", pos="0 0 0", mass=ga.mass, diaginertia=_fmt([ga.mass] * 3))
+    if ga.has_portal:
+        rails = _portal(world, gantry, crane, opt)
+    else:
+        _sub(gantry, "inertial", pos="0 0 0", mass=ga.mass, diaginertia=_fmt([ga.mass] * 3))
+        rails = gantry
     half_gauge = tr.rail_gauge / 2.0
     for side, y in (("L", half_gauge), ("R", -half_gauge)):
         gap = opt.guide_radius + wh.flange_clearance + WALL_HALF_WIDTH
         for name, dy in (("in", -gap), ("out", gap)):
             _sub(
-                gantry,
+                rails,
                 "geom",
                 name=f"wall_{side}_{name}",
                 type="box",
@@ -280,7 +286,7 @@ def generate_mjcf(
             )
     for i, w in enumerate(WHEELS):
         _sub(
-            gantry,
+            rails,
             "geom",
             name=f"rail_{w}",
             type="box",
@@ -288,7 +294,7 @@ def generate_mjcf(
             pos=_fmt([0.0, wheels[i, 1], -settle[i] - RAIL_HALF_HEIGHT]),
         )
 
-    trolley = _sub(gantry, "body", name="trolley")
+    trolley = _sub(rails, "body", name="trolley")
     for name, kind, axis in zip(
         _FREE_JOINTS,
         ("slide", "slide", "slide", "hinge", "hinge", "hinge"),
@@ -412,6 +418,21 @@ def generate_mjcf(
                 solimp=solimp,
             )
 
+    if ga.has_portal:
+        for c in CORNERS:
+            # frictionless: travel along the rails is the gantry_y joint with its brakes, and
+            # the flanged wheels hold the bogies across them (no x joint)
+            _sub(
+                contact,
+                "pair",
+                name=f"corner_{c}",
+                geom1=f"bogie_{c}",
+                geom2=f"ground_rail_{c[0]}",
+                condim=1,
+                solref="-1 -1",
+                solimp=solimp,
+            )
+
     tendon = _sub(root, "tendon")
     for i, w in enumerate(WHEELS):
         # the wheel's lateral motion on its rail: dry friction, its limit mu_lat * N set as the
@@ -478,12 +499,38 @@ def generate_mjcf(
             data="force",
             reduce="netforce",
         )
+    # what the trolley does on its rails is measured in the frame of the body carrying them
+    # (the girder, which sways and tilts with the portal)
+    on_rails = {"reftype": "xbody", "refname": rails.get("name")}
     for w in WHEELS:
         _sub(sensor, "framepos", name=f"wheel_pos_{w}", objtype="site", objname=f"wheel_{w}")
     for w in WHEELS:
-        _sub(sensor, "framelinvel", name=f"wheel_vel_{w}", objtype="site", objname=f"wheel_{w}")
+        _sub(
+            sensor,
+            "framepos",
+            name=f"wheel_on_rails_{w}",
+            objtype="site",
+            objname=f"wheel_{w}",
+            **on_rails,
+        )
+    for w in WHEELS:
+        _sub(
+            sensor,
+            "framelinvel",
+            name=f"wheel_vel_{w}",
+            objtype="site",
+            objname=f"wheel_{w}",
+            **on_rails,
+        )
+    _sub(
+        sensor,
+        "framepos",
+        name="trolley_com_pos",
+        objtype="site",
+        objname="trolley_com",
+        **on_rails,
+    )
     probes = (
-        ("trolley_com", "pos"),
         ("trolley_origin", "acc"),
         ("frame_com", "pos"),
         ("trolley_cp", "pos"),
@@ -508,10 +555,118 @@ def generate_mjcf(
             name = f"{carriage}_{part}"
             _sub(sensor, "tendonlimitfrc", name=f"{name}_force", tendon=name)
     _sub(sensor, "actuatorfrc", name="winch_force", actuator="winch")
+    if ga.has_portal:
+        for c in CORNERS:
+            _sub(
+                sensor,
+                "contact",
+                name=f"corner_load_{c}",
+                geom1=f"bogie_{c}",
+                geom2=f"ground_rail_{c[0]}",
+                data="force",
+                reduce="netforce",
+            )
+        for c in CORNERS:
+            _sub(sensor, "framepos", name=f"bogie_pos_{c}", objtype="site", objname=f"bogie_{c}")
+        # the girder's sway: its rail-top centre in the base's frame
+        _sub(
+            sensor,
+            "framepos",
+            name="girder_sway",
+            objtype="site",
+            objname="girder_origin",
+            reftype="xbody",
+            refname="gantry",
+        )
+        _sub(sensor, "subtreecom", name="crane_com", body="gantry")
+        for site in ("portal_cp_x", "portal_cp_y", "leg_A_com"):
+            _sub(sensor, "framepos", name=f"{site}_pos", objtype="site", objname=site)
+        for site in ("portal_cp_x", "portal_cp_y"):
+            _sub(sensor, "framelinvel", name=f"{site}_vel", objtype="site", objname=site)
     for w in tr.driven_wheels:
         _sub(sensor, "actuatorfrc", name=f"drive_{w}_torque", actuator=f"drive_{w}")
     ET.indent(root)
     return ET.tostring(root, encoding="unicode")
+
+
+def _box(parent: ET.Element, part_name: str, layout: PortalLayout, origin: np.ndarray) -> None:
+    """A member of the portal as a body welded to ``parent`` (whose frame is at ``origin``)."""
+    part = layout.parts[part_name]
+    body = _sub(parent, "body", name=part_name, pos=_fmt(part.pos - origin))
+    _sub(body, "inertial", pos="0 0 0", mass=part.mass, diaginertia=_fmt(part.inertia))
+    _sub(body, "geom", name=part_name, type="box", size=_fmt(part.size / 2.0), rgba=PORTAL_RGBA)
+
+
+PORTAL_RGBA = "0.35 0.55 0.35 0.4"
+
+
+def _portal(
+    world: ET.Element, gantry: ET.Element, crane: CraneSpec, opt: PrototypeOptions
+) -> ET.Element:
+    """The portal under the girder rails: ground rails, base, sills, legs, girder.
+
+    The base (``gantry``, already on its travel joint) heaves and tilts on four corner
+    contacts, its bogies, frictionless spheres of the travel wheels' radius on the two ground
+    rails (explicit pairs, calibrated to ``corner_stiffness`` after compiling). Legs and girder
+    turn on the sway hinges at the sill tops (:mod:`cranesense.prototype.portal`). Returns the
+    girder, whose frame is at the rail-top centre, the girder rails' level.
+    """
+    ga = crane.gantry
+    lay = portal_layout(crane)
+    hinges = sway_hinges(crane, lay)
+    length = opt.rail_half_length
+    for rail, sx in (("A", -1.0), ("B", 1.0)):
+        _sub(
+            world,
+            "geom",
+            name=f"ground_rail_{rail}",
+            type="box",
+            size=_fmt([RAIL_HALF_WIDTH * 2.0, length, RAIL_HALF_HEIGHT]),
+            pos=_fmt([sx * ga.span / 2.0, 0.0, -RAIL_HALF_HEIGHT]),
+        )
+    # heave and the two tilts, about the corners' centre at ground-rail level: tilt_x turns
+    # the top towards +x (about +y), tilt_y towards +y (about -x)
+    for name, kind, axis in (
+        ("gantry_z", "slide", "0 0 1"),
+        ("gantry_tilt_x", "hinge", "0 1 0"),
+        ("gantry_tilt_y", "hinge", "-1 0 0"),
+    ):
+        _sub(gantry, "joint", name=name, type=kind, axis=axis, pos="0 0 0")
+    bogies = [lay.parts[f"bogie_{c}"] for c in CORNERS]
+    mass = sum(b.mass for b in bogies)
+    com = sum(b.mass * b.pos for b in bogies) / mass
+    inertia = sum(np.diag(b.inertia) + b.mass * _shift(b.pos - com) for b in bogies)
+    _sub(gantry, "inertial", pos=_fmt(com), mass=mass, fullinertia=_full(inertia))
+    for c, bogie in zip(CORNERS, bogies, strict=True):
+        _sub(gantry, "geom", name=f"bogie_{c}", type="sphere", size=lay.bogie_radius,
+             pos=_fmt(bogie.pos), rgba="0.2 0.2 0.2 1")  # fmt: skip
+        _sub(gantry, "site", name=f"bogie_{c}", pos=_fmt(bogie.pos), size="0.1")
+    zero = np.zeros(3)
+    for rail in ("A", "B"):
+        _box(gantry, f"sill_{rail}", lay, zero)
+    hinge = np.array([0.0, 0.0, lay.hinge_height])
+    leg = lay.parts["leg_A"]
+    frame = _sub(gantry, "body", name="leg_A", pos=_fmt(hinge))
+    for name, axis in (("gantry_sway_x", "0 1 0"), ("gantry_sway_y", "-1 0 0")):
+        h = hinges[name[-1]]
+        _sub(frame, "joint", name=name, type="hinge", axis=axis, pos="0 0 0",
+             stiffness=h.stiffness, damping=h.damping)  # fmt: skip
+    _sub(frame, "inertial", pos=_fmt(leg.pos - hinge), mass=leg.mass, diaginertia=_fmt(leg.inertia))
+    _sub(frame, "geom", name="leg_A", type="box", size=_fmt(leg.size / 2.0),
+         pos=_fmt(leg.pos - hinge), rgba=PORTAL_RGBA)  # fmt: skip
+    _sub(frame, "site", name="leg_A_com", pos=_fmt(leg.pos - hinge), size="0.1")
+    for site, height in (("portal_cp_x", ga.cp_height_x), ("portal_cp_y", ga.cp_height_y)):
+        _sub(frame, "site", name=site, pos=_fmt([0.0, 0.0, height - lay.hinge_height]), size="0.1")
+    _box(frame, "leg_B", lay, hinge)
+    girder = lay.parts["girder"]
+    rails = _sub(frame, "body", name="girder", pos=_fmt([0.0, 0.0, lay.rail_height - hinge[2]]))
+    top = np.array([0.0, 0.0, lay.rail_height])
+    _sub(rails, "inertial", pos=_fmt(girder.pos - top), mass=girder.mass,
+         diaginertia=_fmt(girder.inertia))  # fmt: skip
+    _sub(rails, "geom", name="girder", type="box", size=_fmt(girder.size / 2.0),
+         pos=_fmt(girder.pos - top), rgba=PORTAL_RGBA)  # fmt: skip
+    _sub(rails, "site", name="girder_origin", pos="0 0 0", size="0.1")
+    return rails
 
 
 def _buffers(tendon: ET.Element, crane: CraneSpec, opt: PrototypeOptions) -> None:
@@ -519,16 +674,22 @@ def _buffers(tendon: ET.Element, crane: CraneSpec, opt: PrototypeOptions) -> Non
 
     ``<carriage>_buffer`` is limited at the travel range (the buffers' faces), ``<carriage>_stop``
     a stroke further out. The trolley's tendons are the travel of the point at the buffer's
-    height, ``x - h pitch`` (pitch turns about ``-y``): their force acts there. Stiffness and
+    height, ``x - h pitch`` (pitch turns about ``-y``): their force acts there; so are the
+    portal's, ``y + h tilt_y``. Stiffness and
     damping are placeholders, calibrated after compiling
     (:meth:`~cranesense.prototype.model.PrototypeModel`); the stop's damping is
     :data:`STOP_DAMPING_RATIO` of critical.
     """
     tr, ga = crane.trolley, crane.gantry
     solimp = _fmt([opt.buffer_impedance, opt.buffer_impedance, 0.001, 0.5, 2.0])
+    # (joint, coefficient, whether it tilts: then times the buffer's height); the trolley's
+    # pitch turns about -y, the portal's tilt_y about -x
+    gantry_joints = [("gantry_y", 1.0, False)]
+    if ga.has_portal:
+        gantry_joints.append(("gantry_tilt_y", 1.0, True))
     for carriage, spec, joints in (
-        ("trolley", tr, (("trolley_x", 1.0), ("trolley_pitch", None))),
-        ("gantry", ga, (("gantry_y", 1.0),)),
+        ("trolley", tr, (("trolley_x", 1.0, False), ("trolley_pitch", -1.0, True))),
+        ("gantry", ga, tuple(gantry_joints)),
     ):
         buf, travel = spec.buffer, spec.travel_range
         stroke = 0.0 if buf is None else buf.stroke
@@ -545,5 +706,5 @@ def _buffers(tendon: ET.Element, crane: CraneSpec, opt: PrototypeOptions) -> Non
                 solimplimit=solimp,
                 solreflimit="-1 -1",
             )
-            for joint, coef in joints:
-                _sub(element, "joint", joint=joint, coef=-height if coef is None else coef)
+            for joint, coef, tilts in joints:
+                _sub(element, "joint", joint=joint, coef=coef * (height if tilts else 1.0))

@@ -52,9 +52,12 @@ import numpy as np
 
 from cranesense.physics import model as rm
 from cranesense.physics.simulation import INPUT_STEP, Setup, build
+from cranesense.physics.wind import speed_factor
 from cranesense.prototype.mjcf import STOP_DAMPING_RATIO, generate_mjcf, payload_geometry
 from cranesense.prototype.options import PrototypeOptions
+from cranesense.prototype.portal import portal_layout, static_corner_loads, sway_hinges
 from cranesense.spec import WHEELS, Buffer, CraneSpec, Scenario
+from cranesense.spec.crane import CORNERS
 
 SPEED_BAND = 0.02
 """Overspeed, as a fraction of the rated speed, over which the inverter takes all torque back
@@ -97,6 +100,10 @@ class Calibration:
     flange_R: np.ndarray
     buffer_R: dict[str, float]
     """Regulariser of each limited buffer and stop tendon's limit row, by tendon name."""
+    corner_stiffness: float = 0.0
+    corner_damping: float = 0.0
+    corner_R: np.ndarray | None = None
+    """Regulariser of each portal corner's contact (A1, A2, B1, B2); None without a portal."""
 
 
 class PrototypeModel:
@@ -145,6 +152,9 @@ class PrototypeModel:
         # the gantry's rolling resistance as generated (its joint's friction when unbraked)
         self._gantry_rolling = float(m.dof_frictionloss[self.travel_dof["gantry"]])
         self.body = {name: m.body(name).id for name in ("trolley", "payload", "gantry")}
+        self.portal = crane.gantry.has_portal
+        if self.portal:
+            self.body["frame"] = m.body("leg_A").id
         self.nstate = mujoco.mj_stateSize(m, STATE_SPEC)
         self.ncontrol = mujoco.mj_stateSize(m, CONTROL_SPEC)
         rate = scenario.output_rate
@@ -180,6 +190,18 @@ class PrototypeModel:
         self.torque_table = np.where(brake_t, 0.0, u[rm.U_TROLLEY_TORQUE])
         self.gantry_table = np.where(brake_g, 0.0, u[rm.U_GANTRY_TORQUE])
         self.wind_table = u[rm.U_WIND] * p[rm.WFACTOR]
+        # the structure's wind at its centres of pressure, each at its own height
+        ga, ae = self.crane.gantry, self.crane.aerodynamics
+        if ga.has_portal:
+            self.portal_factor = np.array(
+                [
+                    speed_factor(ae.height_profile, h, ae.reference_height, ae.profile_exponent)
+                    for h in (ga.cp_height_x, ga.cp_height_y)
+                ]
+            )
+            self.portal_drag = ae.drag_coefficient_gantry * np.array(
+                [ga.windward_area_x, ga.windward_area_y]
+            )
 
     def interp(self, table: np.ndarray, t: np.ndarray | float) -> np.ndarray:
         """An input table at time(s) ``t`` (linear, held at the ends)."""
@@ -206,6 +228,16 @@ class PrototypeModel:
         # the swing angles are the rope's in the world; the Cardan sits on the tilted trolley
         data.qpos[q["swing_theta"]] = sc.payload.theta0 - pitch
         data.qpos[q["swing_phi"]] = sc.payload.phi0 - roll
+        if self.portal:
+            for name, value in self._seated_portal().items():
+                data.qpos[q[name]] = value
+            # the Cardan hangs from the swayed, tilted girder
+            data.qpos[q["swing_theta"]] += (
+                data.qpos[q["gantry_sway_x"]] + data.qpos[q["gantry_tilt_x"]]
+            )
+            data.qpos[q["swing_phi"]] += (
+                data.qpos[q["gantry_sway_y"]] + data.qpos[q["gantry_tilt_y"]]
+            )
         data.qvel[v["gantry_y"]] = sc.gantry.speed0
         data.qvel[v["trolley_x"]] = sc.trolley.speed0
         for wheel in WHEELS:
@@ -223,6 +255,60 @@ class PrototypeModel:
         state = np.empty(self.nstate)
         mujoco.mj_getState(m, data, state, STATE_SPEC)
         return state
+
+    def _seated_portal(self) -> dict[str, float]:
+        """The portal at rest under its loads: base heave and tilts on the four corners, the
+        frame swayed by the trolley's and load's weight off the hinges' axis [m, rad].
+
+        Statics of :func:`~cranesense.prototype.portal.static_corner_loads` with the
+        hinges' weight moments and the wind of the run's first instant on the structure and
+        the trolley (a run that starts in a wind starts swayed by it, not ringing from a
+        step); the sway and the tilts move the weights, so three times round.
+        """
+        sc, crane, p = self.scenario, self.crane, self.setup.params
+        ga, tr = crane.gantry, crane.trolley
+        g = p[rm.GRAV]
+        lay = portal_layout(crane)
+        hinges = sway_hinges(crane, lay)
+        m_t, m_p = tr.mass, self.payload.mass
+        x0 = sc.trolley.position0
+        at_trolley = np.array([x0 + tr.cm_offset_x, tr.cm_offset_y])
+        at_drum = np.array([x0 + tr.sheave_offset_x, tr.sheave_offset_y])
+        # the weight the carriage puts off the hinges' axis, and what sways with them
+        offset = g * (m_t * at_trolley + m_p * at_drum)
+        # the wind of t = 0 on the structure and the trolley (the load starts hanging plumb:
+        # its wind reaches the girder as it swings out), about the hinges and the corners
+        u = self.setup.inputs[rm.U_WIND][0]
+        along = np.array([p[rm.WCOS], p[rm.WSIN]])
+        ref = u * along * self.portal_factor
+        at_rail = u * along * p[rm.WFACTOR]
+        wind_structure = p[rm.HALF_RHO] * self.portal_drag * ref * np.abs(ref)
+        wind_trolley = (
+            p[rm.HALF_RHO] * np.array([p[rm.CA_TX], p[rm.CA_TY]]) * at_rail * np.abs(at_rail)
+        )
+        cp = np.array([ga.cp_height_x, ga.cp_height_y])
+        cp_trolley = lay.rail_height + tr.cp_height
+        wind_ground = wind_structure * cp + wind_trolley * cp_trolley
+        offset = offset + wind_ground - (wind_structure + wind_trolley) * lay.hinge_height
+        drum_height = lay.rail_height + tr.sheave_height - lay.hinge_height
+        carried = np.array([hinges[a].weight_moment for a in "xy"]) + m_p * g * drum_height
+        stiffness = np.array([hinges[a].stiffness for a in "xy"])
+        weight = (ga.mass + m_t + m_p) * g
+        k, a, b = ga.corner_stiffness, ga.span / 2.0, ga.base / 2.0
+        tilt = np.zeros(2)
+        sway = np.zeros(2)
+        for _ in range(3):
+            sway = (offset + carried * tilt) / (stiffness - carried)
+            moment = g * (m_t * at_trolley + m_p * at_drum) + wind_ground + carried * (sway + tilt)
+            loads = static_corner_loads(ga.span, ga.base, weight, moment[0], moment[1])
+            tilt = moment / (4.0 * k * np.array([a * a, b * b]))
+        return {
+            "gantry_z": -float(np.mean(loads)) / k,
+            "gantry_tilt_x": float(tilt[0]),
+            "gantry_tilt_y": float(tilt[1]),
+            "gantry_sway_x": float(sway[0]),
+            "gantry_sway_y": float(sway[1]),
+        }
 
     def data_at(self, state: np.ndarray) -> mujoco.MjData:
         """A fresh ``MjData`` in ``state`` with everything up to its sensors computed."""
@@ -257,6 +343,9 @@ class PrototypeModel:
         data.qpos[q["trolley_y"]] += dy
         data.qpos[q["trolley_z"]] = -1e-3 - max(self.scenario.track.of(w) for w in WHEELS)
         data.qpos[q["trolley_pitch"]] = data.qpos[q["trolley_roll"]] = 0.0
+        if self.portal:  # and the portal's base pressed into both ground rails
+            data.qpos[q["gantry_z"]] = -1e-3
+            data.qpos[q["gantry_tilt_x"]] = data.qpos[q["gantry_tilt_y"]] = 0.0
         mujoco.mj_forward(self.model, data)
         return data
 
@@ -286,7 +375,23 @@ class PrototypeModel:
                     m.pair_solref[pair] = (-k_f * d * r_n, -c_f * d * r_n)
         if len(flange_r) != 8:
             raise CalibrationError(f"the flange probes touched {len(flange_r)} of 8 guides")
-        return Calibration(k_w, c_w, k_f, c_f, wheel_r, np.array(flange_r), self._buffers())
+        cal = Calibration(k_w, c_w, k_f, c_f, wheel_r, np.array(flange_r), self._buffers())
+        if not self.portal:
+            return cal
+        # the corners as the reduced model has them: the spec's stiffness, damping a fraction
+        # of critical for a quarter of the structure's mass
+        ga = self.crane.gantry
+        k_c = ga.corner_stiffness
+        c_c = 2.0 * ga.corner_damping_ratio * math.sqrt(k_c * ga.mass / 4.0)
+        corner_r = np.empty(4)
+        for i, c in enumerate(CORNERS):
+            pair = m.pair(f"corner_{c}").id
+            r_n = seated.efc_R[self._rows(seated, pair)[0]]
+            corner_r[i] = r_n
+            m.pair_solref[pair] = (-k_c * d * r_n, -c_c * d * r_n)
+        return Calibration(
+            k_w, c_w, k_f, c_f, wheel_r, np.array(flange_r), cal.buffer_R, k_c, c_c, corner_r
+        )
 
     def buffer_settings(self) -> dict[str, tuple[float, float]]:
         """Stiffness [N/m] and damping [N*s/m] of each limited buffer and stop tendon."""
@@ -337,6 +442,14 @@ class PrototypeModel:
         m, d = self.model, self.options.impedance
         s = np.array([-m.pair_solref[m.pair(f"rail_{w}").id][0] for w in WHEELS])
         return s / (d * self.calibration.wheel_R)
+
+    def corner_static_stiffness(self) -> np.ndarray:
+        """Static stiffness of each portal corner (A1, A2, B1, B2), ``S / (d R)`` [N/m]."""
+        m, d, cal = self.model, self.options.impedance, self.calibration
+        if cal.corner_R is None:
+            raise ValueError(f"crane {self.crane.name!r} has no portal")
+        s = np.array([-m.pair_solref[m.pair(f"corner_{c}").id][0] for c in CORNERS])
+        return s / (d * cal.corner_R)
 
     def added_mass(self) -> np.ndarray:
         """Mass the soft contact adds along each wheel's normal, ``1 / R`` [kg]."""
@@ -480,6 +593,11 @@ class PrototypeModel:
         self.step_time = t
         wind = self.interp(self.wind_table, t)
         self._wind = np.column_stack([wind * p[rm.WCOS], wind * p[rm.WSIN]])
+        if self.crane.gantry.has_portal:
+            ref = self.interp(self.setup.inputs[rm.U_WIND], t)
+            self._portal_wind = np.column_stack(
+                [ref * p[rm.WCOS] * self.portal_factor[0], ref * p[rm.WSIN] * self.portal_factor[1]]
+            )
         ctrl = np.zeros((n, self.model.nu))
         omega = (1.0 + SPEED_BAND) * tr.max_speed / tr.wheel_radius
         ctrl[:, self.drives] = (np.sign(self.interp(self.torque_table, t)) * omega)[:, None]
@@ -542,5 +660,20 @@ class PrototypeModel:
         wrench[:, b, 3] = -ay[2] * fy
         wrench[:, b, 4] = ax[2] * fx
         wrench[:, b, 5] = ay[0] * fy - ax[1] * fx
-        wrench[:, self.body["gantry"], 1] = drag(p[rm.CA_GY], wy - s[at["gantry_vel"]][0])
+        if not self.portal:
+            wrench[:, self.body["gantry"], 1] = drag(p[rm.CA_GY], wy - s[at["gantry_vel"]][0])
+            return out
+        # the structure: wind along x and along y at their centres of pressure on the frame
+        # (legs and girder), relative to the structure's motion there
+        px, py = self._portal_wind[step : step + nstep].T
+        com = s[at["leg_A_com_pos"]]
+        fx = drag(self.portal_drag[0], px - s[at["portal_cp_x_vel"]][0])
+        fy = drag(self.portal_drag[1], py - s[at["portal_cp_y_vel"]][1])
+        ax = s[at["portal_cp_x_pos"]] - com
+        ay = s[at["portal_cp_y_pos"]] - com
+        b = self.body["frame"]
+        wrench[:, b, 0], wrench[:, b, 1] = fx, fy
+        wrench[:, b, 3] = -ay[2] * fy
+        wrench[:, b, 4] = ax[2] * fx
+        wrench[:, b, 5] = ay[0] * fy - ax[1] * fx
         return out

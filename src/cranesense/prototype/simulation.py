@@ -29,7 +29,9 @@ from cranesense.physics.model import CHANNELS
 from cranesense.physics.simulation import RunResult, SimulationError
 from cranesense.prototype.model import CONTROL_SPEC, FEEDBACK_STEPS, PrototypeModel
 from cranesense.prototype.options import PrototypeOptions
+from cranesense.prototype.portal import PORTAL_CHANNELS, stability_margin
 from cranesense.spec import WHEELS, CraneSpec, Scenario, load_crane
+from cranesense.spec.crane import CORNERS
 
 SOLVER = "mujoco-implicitfast"
 """``RunResult.solver`` of prototype runs (MuJoCo's step; the step size is in ``extra``)."""
@@ -273,7 +275,8 @@ def channels(
     for w in WHEELS:
         out[f"wheel_load_{w}"] = np.maximum(-sens[:, s[f"load_{w}"]][:, 2], 0.0)
     com = sens[:, s["trolley_com_pos"]]
-    out["lateral_offset"] = com[:, 1] - out["gantry_y"] - tr.cm_offset_y
+    # the centre of mass is measured on the girder rails (the gantry's frame without a portal)
+    out["lateral_offset"] = com[:, 1] - tr.cm_offset_y
     # seated reference: the body on all four wheels under the current vertical loads
     pull = tension * rel[:, 2] / length  # the rope's vertical pull on the trolley (negative)
     k, settle = p[rm.K_W], p[rm.SETTLE0 : rm.SETTLE0 + 4]
@@ -292,7 +295,7 @@ def channels(
     out["hoist_speed"] = pm.interp(pm.hoist_table, times)
     out["hoist_torque"] = tension * p[rm.TORQUE_ARM]
     for i, w in enumerate(WHEELS):
-        out[f"rail_gap_{w}"] = sens[:, s[f"wheel_pos_{w}"]][:, 2] - tr.wheel_radius + settle[i]
+        out[f"rail_gap_{w}"] = sens[:, s[f"wheel_on_rails_{w}"]][:, 2] - tr.wheel_radius + settle[i]
     out["pitch"] = qpos[:, q["trolley_pitch"]]
     out["roll"] = qpos[:, q["trolley_roll"]]
     out["trolley_accel"] = sens[:, s["trolley_origin_acc"]][:, 0]
@@ -313,7 +316,51 @@ def channels(
     out["brake_force_trolley"] = holds[:, 0]
     out["brake_force_gantry"] = holds[:, 1]
     out["storm_pin"] = holds[:, 2]
-    return {name: np.asarray(out[name], dtype=float) for name in CHANNELS}
+    out.update(portal_channels(pm, sens, qpos))
+    names = dict.fromkeys((*CHANNELS, *PORTAL_CHANNELS))
+    return {name: np.asarray(out[name], dtype=float) for name in names}
+
+
+def portal_channels(
+    pm: PrototypeModel, sens: np.ndarray, qpos: np.ndarray
+) -> dict[str, np.ndarray]:
+    """The portal's channels (:data:`~cranesense.prototype.portal.PORTAL_CHANNELS`); NaN on a
+    crane without a portal.
+
+    Corner loads are the bogies' vertical contact forces, a corner's lift the height of its
+    bogie's lowest point above the rail (0 while it presses), the tilts the base's joints, the
+    sway the girder's rail-top centre in the base's frame, and the stability margin
+    :func:`~cranesense.prototype.portal.stability_margin` with the whole crane's weight at its
+    centre of mass (trolley and hoisted load where they are) and the measured corner loads.
+    """
+    n = sens.shape[0]
+    if not pm.portal:
+        return {name: np.full(n, np.nan) for name in PORTAL_CHANNELS}
+    s, q, ga = pm.sensor, pm.qadr, pm.crane.gantry
+    out: dict[str, np.ndarray] = {}
+    loads = np.column_stack(
+        [np.maximum(-sens[:, s[f"corner_load_{c}"]][:, 2], 0.0) for c in CORNERS]
+    )
+    radius = ga.wheel_radius
+    for i, c in enumerate(CORNERS):
+        out[f"gantry_load_{c}"] = loads[:, i]
+        out[f"gantry_lift_{c}"] = np.maximum(sens[:, s[f"bogie_pos_{c}"]][:, 2] - radius, 0.0)
+    for axis in ("x", "y"):
+        out[f"gantry_tilt_{axis}"] = qpos[:, q[f"gantry_tilt_{axis}"]]
+    sway = sens[:, s["girder_sway"]]
+    out["gantry_sway_x"] = sway[:, 0]
+    out["gantry_sway_y"] = sway[:, 1]
+    com = sens[:, s["crane_com"]]
+    weight = float(pm.model.body_subtreemass[pm.body["gantry"]]) * pm.setup.params[rm.GRAV]
+    gantry_y = qpos[:, q["gantry_y"]]
+    margin = np.full(n, np.nan)
+    for k in range(n):
+        if np.all(np.isfinite(loads[k])) and np.isfinite(com[k, 0]):
+            margin[k] = stability_margin(
+                loads[k], ga.span, ga.base, weight, com[k, 0], com[k, 1] - gantry_y[k]
+            )
+    out["stability_margin"] = margin
+    return out
 
 
 def _drive_torque(command: np.ndarray, speed: np.ndarray, max_speed: float) -> np.ndarray:
