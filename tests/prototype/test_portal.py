@@ -129,3 +129,79 @@ def test_free_sway_rings_at_the_specs_frequency(still_air, axis):
     zeta = math.log(sway[peaks[0]] / sway[peaks[-1]]) / (2 * math.pi * cycles)
     damping = ga.sway_damping_x if axis == "x" else ga.sway_damping_y
     assert zeta == pytest.approx(damping, rel=0.5)
+
+
+@pytest.fixture(scope="module")
+def bare(crane):
+    """No wind area on the hoist: the wind loads the structure and the trolley only."""
+    return crane.with_values(hoist={"lifting_beam_area_x": 0.0, "lifting_beam_area_y": 0.0})
+
+
+def overturning_per_pressure(crane, axis: str) -> float:
+    """Wind moment about the ground rails over the dynamic pressure ``q`` [N*m / Pa]."""
+    ga, tr, ae = crane.gantry, crane.trolley, crane.aerodynamics
+    area, cp = (
+        (ga.windward_area_x, ga.cp_height_x)
+        if axis == "x"
+        else (
+            ga.windward_area_y,
+            ga.cp_height_y,
+        )
+    )
+    trolley = tr.windward_area_x if axis == "x" else tr.windward_area_y
+    return ae.drag_coefficient_gantry * area * cp + ae.drag_coefficient_trolley * trolley * (
+        ga.rail_height + tr.cp_height
+    )
+
+
+@pytest.mark.parametrize("axis", ["x", "y"])
+def test_stability_margin_is_stabilising_over_overturning(bare, axis):
+    """Steady 30 m/s across (x) or along (y) the rails, the trolley braked at mid-span:
+    ``W lever / sum(F h)`` about the leeward rail (x) or the leeward end (y)."""
+    v = 30.0
+    sc = still(
+        duration=1.0,
+        payload={"mass": 0.0},
+        wind={"mean_speed": v, "direction": 0.0 if axis == "x" else math.pi / 2},
+    )
+    r = simulate(sc, bare)
+    ga = bare.gantry
+    weight = (ga.mass + bare.trolley.mass + bare.hoist.lifting_beam_mass) * G
+    lever = (ga.span if axis == "x" else ga.base) / 2
+    q = 0.5 * bare.aerodynamics.air_density * v * v
+    expected = weight * lever / (q * overturning_per_pressure(bare, axis))
+    np.testing.assert_allclose(r["stability_margin"], expected, rtol=0.01)
+    # the windward side unloads by the moment over the lever arm
+    loads = corner_loads(r)[-1]
+    windward = loads[0] + loads[1] if axis == "x" else loads[0] + loads[2]
+    assert windward == pytest.approx(
+        weight / 2 - q * overturning_per_pressure(bare, axis) / (2 * lever), rel=0.01
+    )
+
+
+def test_light_portal_lifts_its_windward_corners_at_the_statics_wind(bare):
+    """A 20 t structure in a wind across the rails ramped 30 -> 50 m/s: rail A's corners
+    unload to nothing, and lift, as the wind passes ``sqrt(W span/2 / (sum(C A h) rho/2))``,
+    with the margin down to 1 (quasi-statically: the sway damped)."""
+    # the light frame sways 0.13 m in this wind: damped hard, the ramp does not ring it
+    light = bare.with_values(gantry={"mass": 20000.0, "sway_damping_x": 0.5, "sway_damping_y": 0.5})
+    sc = still(
+        duration=7.0,
+        payload={"mass": 0.0},
+        wind={"mean_speed": [[0.0, 30.0], [8.0, 50.0]], "direction": 0.0},
+    )
+    r = simulate(sc, light)
+    ga = light.gantry
+    weight = (ga.mass + light.trolley.mass + light.hoist.lifting_beam_mass) * G
+    per_q = overturning_per_pressure(light, "x")
+    tipping = math.sqrt(weight * ga.span / 2 / (0.5 * light.aerodynamics.air_density * per_q))
+    unloaded = np.flatnonzero(r["gantry_load_A1"] + r["gantry_load_A2"] <= 0.0)
+    assert unloaded.size, "rail A's corners never unloaded"
+    k = int(unloaded[0])
+    assert r["wind_speed"][k] == pytest.approx(tipping, rel=0.02)
+    assert r["stability_margin"][k] == pytest.approx(1.0, abs=1e-6)
+    assert r["stability_margin"][k - 50] > 1.0
+    for c in ("A1", "A2"):
+        assert r[f"gantry_lift_{c}"][k - 10] == 0.0 and r[f"gantry_lift_{c}"][-1] > 1e-3
+    for c in ("B1", "B2"):  # the leeward rail carries it all
+        assert r[f"gantry_lift_{c}"][-1] == 0.0
