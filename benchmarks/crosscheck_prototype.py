@@ -9,10 +9,15 @@ elasticity). Then the contact-impedance study: heave frequency and landing impac
 ``impedance`` values against the reduced model's spring. Then the carriage scenarios
 (:func:`cranesense.prototype.crosscheck.carriage_scenarios`): the trolley's end-buffer impact
 (peak force, stroke, impact speed) and the gantry's storm slide (slide onset, brake force
-before and after), with the closed forms. Writes one figure per scenario
-(wheel loads of both models, same axes) to ``docs/figures/crosscheck-<scenario>.png``.
+before and after), with the closed forms. Then the whole crane
+(:func:`cranesense.prototype.crosscheck.portal_scenarios`): the portal's statics at rest and
+with the trolley off-centre, its free sway, and the corner loads of the whole-crane scenarios
+against the closed-form statics of the run's own loads and, where the reduced model has the
+portal's channels, against the reduced model. Writes one figure per scenario (wheel loads of
+both models, same axes) to ``docs/figures/crosscheck-<scenario>.png``, and the portal's
+corner loads to ``docs/figures/crosscheck-<portal scenario>.png``.
 
-Run: ``python benchmarks/crosscheck_prototype.py [--figures docs/figures]``.
+Run: ``python benchmarks/crosscheck_prototype.py [--figures docs/figures] [--portal-only]``.
 """
 
 from __future__ import annotations
@@ -34,15 +39,21 @@ from cranesense.physics.simulation import simulate_batch as simulate_reduced
 from cranesense.prototype import PrototypeOptions, simulate_batch
 from cranesense.prototype.crosscheck import (
     Agreement,
+    PortalAgreement,
     agreement,
     carriage_scenarios,
+    corner_statics,
     crosscheck_scenarios,
     impact,
+    nominal_corner_loads,
+    portal_agreement,
+    portal_scenarios,
     slide_onset,
 )
 from cranesense.prototype.model import PrototypeModel
 from cranesense.prototype.simulation import run_models
 from cranesense.spec import WHEELS, load_crane, load_scenario, parse_scenario
+from cranesense.spec.crane import CORNERS
 
 VARIANTS = {
     "prototype": PrototypeOptions(),
@@ -205,8 +216,8 @@ def flange_study() -> str:
     return "\n".join(lines)
 
 
-def _diff(a: float, b: float) -> str:
-    return f"{100 * (b - a) / a:+.1f}%"
+def _diff(a: float, b: float, digits: int = 1) -> str:
+    return f"{100 * (b - a) / a:+.{digits}f}%"
 
 
 def carriage_study() -> str:
@@ -266,10 +277,145 @@ def carriage_study() -> str:
     return "\n".join(lines)
 
 
+def portal_table(rows: list[tuple[str, PortalAgreement]]) -> str:
+    head = (
+        "| scenario | compared with | A1 | A2 | B1 | B2 | worst sample | largest change |\n"
+        "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |"
+    )
+    lines = [head]
+    for against, a in rows:
+        corners = " | ".join(f"{100 * a.corner_load[c]:.2f}%" for c in CORNERS)
+        worst = 100 * max(a.corner_load_max.values())
+        change = 100 * max(a.change.values())
+        lines.append(f"| {a.scenario} | {against} | {corners} | {worst:.1f}% | {change:.1f}% |")
+    return "\n".join(lines)
+
+
+def portal_statics() -> str:
+    """At rest: corner-load sum against the weight; trolley with the gate at 5 m: the shift
+    between the rails against ``P e / span``; free sway against the spec's frequencies."""
+    crane = load_crane()
+    g = crane.environment.gravity
+    base = {
+        "name": "rest",
+        "duration": 2.0,
+        "output_rate": 200.0,
+        "payload": {"mass": 20000.0, "rope_length": 12.0},
+        "trolley": {"brake": True},
+        "gantry": {"brake": True},
+    }
+    lines = ["| measure | prototype | closed form | difference |", "| --- | ---: | ---: | ---: |"]
+    rest, off = simulate_batch(
+        [
+            parse_scenario(base),
+            parse_scenario({**base, "trolley": {"brake": True, "position0": 5.0}}),
+        ],
+        crane,
+    )
+    weight = (crane.gantry.mass + crane.trolley.mass + 21500.0) * g
+    total = sum(rest[f"gantry_load_{c}"] for c in CORNERS)
+    worst = total[np.argmax(np.abs(total - weight))]
+    lines.append(
+        f"| corner loads' sum at rest | {total.mean() / 1e3:.3f} kN | {weight / 1e3:.3f} kN "
+        f"| {_diff(weight, total.mean(), 4)} (worst sample {_diff(weight, worst, 4)}) |"
+    )
+    loads = np.column_stack([off[f"gantry_load_{c}"] for c in CORNERS])[-50:].mean(axis=0)
+    shift = (loads[2] + loads[3] - loads[0] - loads[1]) / 2.0
+    p_e = (crane.trolley.mass + 21500.0) * g * 5.0 / crane.gantry.span
+    lines.append(
+        f"| rail B - rail A over 2, trolley and gate at e = 5 m | {shift / 1e3:.2f} kN "
+        f"| {p_e / 1e3:.2f} kN (P e / span) | {_diff(p_e, shift)} |"
+    )
+    still = crane.with_values(
+        aerodynamics={"air_density": 1e-9},
+        trolley={"adhesion": 10.0, "sliding_friction": 10.0},
+        gantry={"adhesion": 10.0, "sliding_friction": 10.0},
+    )
+    sc = parse_scenario({**base, "duration": 6.0, "payload": {"mass": 0.0, "rope_length": 12.0}})
+    for axis in ("x", "y"):
+        pm = PrototypeModel(still, sc)
+        pm.state0[1 + pm.qadr[f"gantry_sway_{axis}"]] += 3e-4
+        r = run_models([pm])[0]
+        sway = r[f"gantry_sway_{axis}"]
+        f = _crossings(r.time, sway)
+        spec = getattr(crane.gantry, f"sway_frequency_{axis}")
+        peaks = [i for i in range(1, sway.size - 1) if sway[i - 1] < sway[i] >= sway[i + 1]]
+        zeta = np.log(sway[peaks[0]] / sway[peaks[-1]]) / (2 * np.pi * (len(peaks) - 1))
+        spec_zeta = getattr(crane.gantry, f"sway_damping_{axis}")
+        lines.append(
+            f"| free sway frequency, {axis} | {f:.4f} Hz | {spec:.4f} Hz (spec) "
+            f"| {_diff(spec, f)} |"
+        )
+        lines.append(
+            f"| free sway damping, {axis} | {100 * zeta:.2f}% | {100 * spec_zeta:.2f}% (spec) "
+            f"| {_diff(spec_zeta, zeta)} |"
+        )
+    return "\n".join(lines)
+
+
+def portal_figure(
+    proto: RunResult, statics: np.ndarray, reduced: RunResult | None, out: Path
+) -> None:
+    fig, axes = plt.subplots(2, 2, figsize=(11, 6.5), sharex=True, constrained_layout=True)
+    t = proto.time
+    nominal = nominal_corner_loads(proto.crane, proto.scenario)
+    for i, (ax, c) in enumerate(zip(axes.flat, CORNERS, strict=True)):
+        if reduced is not None:
+            ax.plot(
+                t,
+                reduced[f"gantry_load_{c}"] / 1e3,
+                color="tab:blue",
+                lw=1.6,
+                label="reduced-order model",
+            )
+        ax.plot(
+            t, proto[f"gantry_load_{c}"] / 1e3, color="tab:orange", lw=0.9, label="MuJoCo prototype"
+        )
+        ax.plot(t, statics[:, i] / 1e3, color="0.2", lw=0.7, ls=":", label="closed-form statics")
+        ax.axhline(nominal[c] / 1e3, color="0.6", lw=0.6, ls="--")
+        ax.set_ylabel(f"corner load {c} [kN]")
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(loc="best", fontsize=8)
+    for ax in axes[1]:
+        ax.set_xlabel("time [s]")
+    fig.suptitle(f"{proto.scenario.name}: {proto.scenario.description}", fontsize=9)
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+
+
+def portal_study(figures: Path) -> str:
+    """The whole-crane scenarios, full length: corner loads against the statics and the
+    reduced model (where it has the portal's channels)."""
+    crane = load_crane()
+    scenarios = portal_scenarios()
+    proto = simulate_batch(scenarios, crane, threads=2)
+    has_portal = "gantry_load_A1" in CHANNELS
+    reduced = simulate_reduced(scenarios, crane) if has_portal else [None] * len(scenarios)
+    rows: list[tuple[str, PortalAgreement]] = []
+    figures.mkdir(parents=True, exist_ok=True)
+    for p, r in zip(proto, reduced, strict=True):
+        statics = corner_statics(p)
+        if r is not None:
+            rows.append(("reduced model", portal_agreement(r, p)))
+        rows.append(("statics with the sway's inertia", portal_agreement(p, statics)))
+        rows.append(("quasi-statics", portal_agreement(p, corner_statics(p, sway_inertia=False))))
+        path = figures / f"crosscheck-{p.scenario.name}.png"
+        portal_figure(p, statics, r, path)
+        print(f"wrote {path}")
+    note = "" if has_portal else "\n\n(the reduced model has no portal channels: not compared)"
+    return portal_table(rows) + note
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--figures", type=Path, default=Path("docs/figures"))
+    ap.add_argument(
+        "--portal-only", action="store_true", help="only the whole crane's statics and scenarios"
+    )
     args = ap.parse_args()
+    if args.portal_only:
+        _portal(args.figures)
+        return
     crane = load_crane()
     scenarios = crosscheck_scenarios()
     reduced = simulate_reduced(scenarios, crane)
@@ -294,6 +440,15 @@ def main() -> None:
         path = args.figures / f"crosscheck-{r.scenario.name}.png"
         figure(r, p, path)
         print(f"wrote {path}")
+    _portal(args.figures)
+
+
+def _portal(figures: Path) -> None:
+    print("\nThe portal: statics at rest, trolley off-centre, free sway.\n")
+    print(portal_statics())
+    print("\nWhole crane: RMS corner-load difference relative to each corner's nominal load;")
+    print("largest change: the largest corner-load change from nominal in the scenario.\n")
+    print(portal_study(figures))
 
 
 if __name__ == "__main__":

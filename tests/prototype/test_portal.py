@@ -205,3 +205,26 @@ def test_light_portal_lifts_its_windward_corners_at_the_statics_wind(bare):
         assert r[f"gantry_lift_{c}"][k - 10] == 0.0 and r[f"gantry_lift_{c}"][-1] > 1e-3
     for c in ("B1", "B2"):  # the leeward rail carries it all
         assert r[f"gantry_lift_{c}"][-1] == 0.0
+
+
+def test_gantry_buffer_impact_on_the_portal(crane, rigid_gantry):
+    """The gantry at 0.5 m/s into its +60 m end buffer: the peak force and stroke of the rigid
+    gantry (the frame sways on, the base stops), and the frame's inertia moves load from the
+    far end to the buffer's end, far more than the buffer's own moment."""
+    from cranesense.prototype.crosscheck import impact
+
+    sc = still(
+        duration=2.0,
+        payload={"mass": 0.0},
+        gantry={"brake": False, "position0": 59.7, "speed0": 0.5},
+    )
+    portal, rigid = simulate(sc, crane), simulate(sc, rigid_gantry)
+    a, b = impact(portal, "gantry"), impact(rigid, "gantry")
+    assert a is not None and b is not None
+    assert a.force == pytest.approx(b.force, rel=0.05)
+    assert a.stroke == pytest.approx(b.stroke, rel=0.05)
+    k = int(np.argmax(portal["buffer_force_gantry"]))
+    loads = corner_loads(portal)[k]
+    end_2, end_1 = loads[1] + loads[3], loads[0] + loads[2]
+    buffer_only = portal["buffer_force_gantry"][k] * crane.gantry.buffer.height / crane.gantry.base
+    assert end_2 - end_1 > 5 * buffer_only

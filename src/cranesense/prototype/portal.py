@@ -20,7 +20,8 @@ flexible hinges at the sill tops (sway across the rails about ``y``, along the r
 of what sways rigidly on it (legs, girder, the trolley at mid-span) and ``sum(m h)`` its
 weight's moment arm above the hinge, which a swaying frame must also carry (P-delta), so that
 the frame sways freely at the spec's ``sway_frequency_x/y`` with ``sway_damping_x/y``; the
-hinge itself is stiffer by the base's rocking on its corners, in series with it. The
+hinge itself is stiffer by the base's rocking on its corners, in series with it, and its
+damper stronger by the square of the hinge's share of the frame's rotation. The
 hoisted load hangs on its rope and is not in ``I``: at a sway frequency far above the load's
 pendulum frequency it barely moves, and its rope's pull changes the sway frequency by well
 under 1% for the preset's 20 t gate on 12 m of rope (the rope's horizontal restoring force
@@ -221,9 +222,13 @@ def sway_hinges(crane: CraneSpec, layout: PortalLayout | None = None) -> dict[st
                 f"gantry.sway_frequency_{axis} = {freq:g} Hz is above what the corner supports "
                 "allow the portal (its base rocks softer than the frame would sway)"
             )
+        stiffness = target / (1.0 - shear * target / rocking)
+        # the damper across the hinge turns by the hinge's share of the frame's rotation,
+        # target / stiffness: it must be stronger by that share squared
+        share = target / stiffness
         out[axis] = SwayHinge(
-            stiffness=target / (1.0 - shear * target / rocking),
-            damping=2.0 * zeta * omega * inertia,
+            stiffness=stiffness,
+            damping=2.0 * zeta * omega * inertia / (share * share),
             inertia=inertia,
             weight_moment=g * moment,
             frame_stiffness=target,
