@@ -14,6 +14,7 @@ import numpy as np
 from numba import njit
 
 from cranesense.physics.carriage import PIN_SHEAR_TIME, brake_forces, buffer_force
+from cranesense.physics.portal import portal_accelerations, stability_margin
 from cranesense.physics.swing import (
     carriage_inertia,
     load_velocity,
@@ -24,7 +25,9 @@ from cranesense.physics.trolley import contact_load, dahl_rate, flange_force
 
 # state; PIN: 1 while the storm pin holds, falling to 0 as it shears
 X, XD, Y, YD, TH, THD, PH, PHD, L, W, WD, PITCH, PITCHD, ROLL, ROLLD, S, SD, FLAT, PIN = range(19)
-NSTATE = 19
+# the portal (physics/portal.py): base heave and tilts, girder sway
+GW, GWD, GTX, GTXD, GTY, GTYD, GUX, GUXD, GUY, GUYD = range(19, 29)
+NSTATE = 29
 
 # inputs on the grid
 U_TROLLEY_TORQUE, U_GANTRY_TORQUE, U_HOIST_SPEED, U_HOIST_ACCEL, U_WIND = range(5)
@@ -108,7 +111,32 @@ KINV0 = 60  # 3x3 bilateral compliance, row major
     CS_G,
 ) = range(69, 89)
 BRAKED0 = 89  # 4 braked-wheel flags
-NPARAM = 93
+# the portal: flag (0: the crane file has none), corner levers, corner support, rocking
+# inertias, girder height, sway modes, the wind on the structure (drag area along x, share of
+# each axis's resultant on the girder lump, speed factors at the centres of pressure), the
+# gantry buffer's height
+(
+    PORTAL,
+    HALF_SPAN,
+    HALF_BASE,
+    K_C,
+    C_C,
+    I_GX,
+    I_GY,
+    H_RAIL,
+    K_SX,
+    C_SX,
+    K_SY,
+    C_SY,
+    M_SW,
+    SHARE_GX,
+    SHARE_GY,
+    CA_GX,
+    WF_GX,
+    WF_GY,
+    HB_G,
+) = range(93, 112)
+NPARAM = 112
 
 CHANNELS: tuple[str, ...] = (
     "time",
@@ -147,11 +175,29 @@ CHANNELS: tuple[str, ...] = (
     "brake_force_trolley",
     "brake_force_gantry",
     "storm_pin",
+    "gantry_load_A1",
+    "gantry_load_A2",
+    "gantry_load_B1",
+    "gantry_load_B2",
+    "gantry_lift_A1",
+    "gantry_lift_A2",
+    "gantry_lift_B1",
+    "gantry_lift_B2",
+    "gantry_tilt_x",
+    "gantry_tilt_y",
+    "gantry_sway_x",
+    "gantry_sway_y",
+    "stability_margin",
 )
-"""Output channels, in the order ``evaluate`` writes them."""
+"""Output channels, in the order ``evaluate`` writes them (the portal's NaN without one)."""
 NCHANNEL = len(CHANNELS)
 _CH_LOAD = CHANNELS.index("wheel_load_FL")
 _CH_GAP = CHANNELS.index("rail_gap_FL")
+PORTAL_CHANNELS: tuple[str, ...] = CHANNELS[CHANNELS.index("gantry_load_A1") :]
+"""The portal's channels (NaN for a crane without a portal)."""
+_CH_CORNER = CHANNELS.index("gantry_load_A1")
+_CH_LIFT = CHANNELS.index("gantry_lift_A1")
+_CH_PORTAL = CHANNELS.index("gantry_tilt_x")
 
 
 @njit(cache=True, inline="always")
@@ -217,7 +263,8 @@ def evaluate(
         # the load is at the sheave: the hoist stops
         l_d = 0.0
         l_dd = 0.0
-    wind = _interp(u, U_WIND, t, dt_in) * p[WFACTOR]
+    wind_ref = _interp(u, U_WIND, t, dt_in)
+    wind = wind_ref * p[WFACTOR]
     wx = wind * p[WCOS]
     wy = wind * p[WSIN]
 
@@ -248,7 +295,7 @@ def evaluate(
     vpx, vpy, _ = load_velocity(s[XD], s[YD], s[TH], s[THD], s[PH], s[PHD], l, l_d)
     f_px = _drag(p[HALF_RHO] * p[CA_PX], wx - vpx)
     f_py = _drag(p[HALF_RHO] * p[CA_PY], wy - vpy)
-    f_gy = _drag(p[HALF_RHO] * p[CA_GY], wy - s[YD])
+    f_gy = _drag(p[HALF_RHO] * p[CA_GY], wind_ref * p[WF_GY] * p[WSIN] - s[YD])
 
     weight = (m_t + m_p + p[M_G]) * g
     g_limit = p[ADH_G] * p[DRV_FRAC_G] * weight
@@ -337,6 +384,40 @@ def evaluate(
     ds[FLAT] = d_flat
     ds[PIN] = pin_rate
 
+    portal = p[PORTAL] > 0.0
+    corners = np.empty(4)
+    heights = np.empty(4)
+    v_sum = mx_t = my_t = 0.0
+    if portal:
+        # the trolley's wheels on the girder, about the portal's centre
+        for i in range(4):
+            v_sum += loads[i]
+            mx_t += (s[X] + p[WX0 + i]) * loads[i]
+            my_t += p[WY0 + i] * loads[i]
+        f_gx = _drag(p[HALF_RHO] * p[CA_GX], wind_ref * p[WF_GX] * p[WCOS])
+        w_dd, tx_dd, ty_dd, ux_dd, uy_dd = portal_accelerations(
+            s[GW], s[GWD], s[GTX], s[GTXD], s[GTY], s[GTYD],
+            s[GUX], s[GUXD], s[GUY], s[GUYD],
+            p[HALF_SPAN], p[HALF_BASE], p[K_C], p[C_C], p[M_G], p[I_GX], p[I_GY], p[H_RAIL],
+            p[K_SX], p[C_SX], p[K_SY], p[C_SY], p[M_SW], g, v_sum, mx_t, my_t,
+            p[SHARE_GX] * f_gx + f_tx + tension * ex - m_t * x_dd,
+            p[SHARE_GY] * f_gy + f_ty + tension * ey - p[M_SW] * y_dd,
+            p[HB_G] * f_buf_g, corners, heights,
+        )  # fmt: skip
+        ds[GW] = s[GWD]
+        ds[GWD] = w_dd
+        ds[GTX] = s[GTXD]
+        ds[GTXD] = tx_dd
+        ds[GTY] = s[GTYD]
+        ds[GTYD] = ty_dd
+        ds[GUX] = s[GUXD]
+        ds[GUXD] = ux_dd
+        ds[GUY] = s[GUYD]
+        ds[GUYD] = uy_dd
+    else:
+        for j in range(GW, GUYD + 1):
+            ds[j] = 0.0
+
     if with_channels:
         # seated reference: the body on all four wheels under the current vertical loads
         q0 = -m_t * g + tension * ez
@@ -377,3 +458,17 @@ def evaluate(
         ch[33] = f_brake_t
         ch[34] = f_brake_g
         ch[35] = max(s[PIN], 0.0)
+        if portal:
+            for i in range(4):
+                ch[_CH_CORNER + i] = corners[i]
+                ch[_CH_LIFT + i] = max(heights[i], 0.0)
+            ch[_CH_PORTAL] = s[GTX]
+            ch[_CH_PORTAL + 1] = s[GTY]
+            ch[_CH_PORTAL + 2] = s[GUX]
+            ch[_CH_PORTAL + 3] = s[GUY]
+            ch[_CH_PORTAL + 4] = stability_margin(
+                corners, p[HALF_SPAN], p[HALF_BASE], p[M_G] * g, v_sum, mx_t, my_t
+            )
+        else:
+            for j in range(_CH_CORNER, _CH_PORTAL + 5):
+                ch[j] = np.nan

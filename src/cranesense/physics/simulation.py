@@ -155,7 +155,7 @@ def build(crane: CraneSpec, scenario: Scenario) -> Setup:
     s0[m.PIN] = 1.0 if p[m.PIN_F] > 0.0 else 0.0
     # start seated: static equilibrium under the weight and the hanging load
     hung = mp * g * np.cos(pl.theta0) * np.cos(pl.phi0)
-    _, body = static_wheel_loads(
+    seated, body = static_wheel_loads(
         k,
         x,
         y,
@@ -165,7 +165,59 @@ def build(crane: CraneSpec, scenario: Scenario) -> Setup:
         settlement=settlement,
     )
     s0[m.W], s0[m.PITCH], s0[m.ROLL] = body
+    if ga.has_portal:
+        _portal(p, s0, crane, seated, x + scenario.trolley.position0, y)
+    else:
+        p[m.WF_GY] = p[m.WFACTOR]  # the gantry's wind as before the portal
     return Setup(p, u, s0, nominal_wheel_loads(crane, scenario))
+
+
+def sway_mass(crane: CraneSpec) -> float:
+    """Mass of the swaying girder lump with the trolley on it [kg] (physics/portal.py)."""
+    ga = crane.gantry
+    if not ga.has_portal:
+        raise ValueError(f"crane {crane.name!r} has no portal (gantry.span and the rest)")
+    return ga.mass * ga.cm_height / ga.rail_height + crane.trolley.mass
+
+
+def _portal(
+    p: np.ndarray,
+    s0: np.ndarray,
+    crane: CraneSpec,
+    wheel_loads: np.ndarray,
+    wheel_x: np.ndarray,
+    wheel_y: np.ndarray,
+) -> None:
+    """The portal into the parameter row, and its seated state under the trolley's loads."""
+    ga, ae = crane.gantry, crane.aerodynamics
+    g = crane.environment.gravity
+    a, b, h = ga.span / 2.0, ga.base / 2.0, ga.rail_height
+    p[m.PORTAL] = 1.0
+    p[m.HALF_SPAN], p[m.HALF_BASE], p[m.H_RAIL] = a, b, h
+    p[m.K_C] = ga.corner_stiffness
+    p[m.C_C] = 2.0 * ga.corner_damping_ratio * np.sqrt(ga.corner_stiffness * ga.mass / 4.0)
+    # the structure's mass at the corners' levers (legs and sill beams); the girder's share
+    # of the rigid rotation rides with the sway lump, which is far softer than the supports
+    p[m.I_GX], p[m.I_GY] = ga.mass * a * a, ga.mass * b * b
+    m_sw = sway_mass(crane)
+    p[m.M_SW] = m_sw
+    for freq, zeta, kk, cc in (
+        (ga.sway_frequency_x, ga.sway_damping_x, m.K_SX, m.C_SX),
+        (ga.sway_frequency_y, ga.sway_damping_y, m.K_SY, m.C_SY),
+    ):
+        omega = 2.0 * np.pi * freq
+        p[kk], p[cc] = m_sw * omega * omega, 2.0 * zeta * m_sw * omega
+    p[m.SHARE_GX], p[m.SHARE_GY] = ga.cp_height_x / h, ga.cp_height_y / h
+    p[m.CA_GX] = ae.drag_coefficient_gantry * ga.windward_area_x
+    for height, idx in ((ga.cp_height_x, m.WF_GX), (ga.cp_height_y, m.WF_GY)):
+        p[idx] = speed_factor(ae.height_profile, height, ae.reference_height, ae.profile_exponent)
+    p[m.HB_G] = 0.0 if ga.buffer is None else ga.buffer.height
+    # seated: N_c = -k z_c on all four, the loads of static_corner_loads
+    total = ga.mass * g + float(np.sum(wheel_loads))
+    k = ga.corner_stiffness
+    s0[m.GW] = -total / (4.0 * k)
+    s0[m.GTX] = float(np.sum(wheel_x * wheel_loads)) / (4.0 * k * a * a)
+    s0[m.GTY] = float(np.sum(wheel_y * wheel_loads)) / (4.0 * k * b * b)
 
 
 def on_open_rails(crane: CraneSpec) -> CraneSpec:

@@ -313,6 +313,8 @@ def channels(
     out["brake_force_trolley"] = holds[:, 0]
     out["brake_force_gantry"] = holds[:, 1]
     out["storm_pin"] = holds[:, 2]
+    for name in rm.PORTAL_CHANNELS:  # the prototype has no portal yet (issue 14, item 3)
+        out[name] = np.full(times.shape, np.nan)
     return {name: np.asarray(out[name], dtype=float) for name in CHANNELS}
 
 
