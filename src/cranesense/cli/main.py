@@ -21,6 +21,7 @@ from cranesense.cli import (
     scenarios,
     serve,
     simulate,
+    stability,
     train,
     users,
 )
@@ -77,6 +78,7 @@ app.command("assess")(assess.assess)
 app.command("demo")(demo.demo)
 app.command("envelope")(envelope.envelope)
 app.command("advise")(advise.advise)
+app.command("stability")(stability.stability)
 app.command("serve")(serve.serve)
 app.command("emulate")(emulate.emulate)
 app.command("report")(report.report)

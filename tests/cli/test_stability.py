@@ -1,0 +1,65 @@
+"""``cranesense stability`` end to end: the JSON contract, the plot, one-line errors."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from cranesense.cli.main import app
+
+runner = CliRunner()
+LIGHT = Path(__file__).parents[2] / "docs" / "cranes" / "light-portal.toml"
+CRITICAL = (
+    "overturn_across_rails",
+    "overturn_along_rails",
+    "slide_braked",
+    "slide_clamped",
+    "trolley_slide_braked",
+)
+
+
+def test_json_contract_for_the_preset_with_its_gate(tmp_path):
+    png = tmp_path / "stability.png"
+    result = runner.invoke(
+        app, ["stability", "--load", "20t", "--trolley-at", "4", "--json", "--out", str(png)]
+    )
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.stdout)
+    assert set(data["corner_loads"]) == {"A1", "A2", "B1", "B2"}
+    assert set(CRITICAL) == set(data["critical_wind"])
+    assert data["payload_mass"] == 21500.0  # gate and lifting beam
+    assert data["trolley_position"] == 4.0
+    loads = data["corner_loads"]
+    assert loads["B1"] > loads["A1"] and loads["B1"] == loads["B2"]
+    assert sum(loads.values()) == pytest.approx(data["weight"])
+    cw = data["critical_wind"]
+    assert cw["slide_braked"] < cw["slide_clamped"]
+    assert cw["overturn_across_rails"] > 60.0  # far beyond any storm
+    assert png.stat().st_size > 10_000 and data["figure"] == str(png)
+
+
+def test_text_output_for_the_light_crane(tmp_path):
+    result = runner.invoke(
+        app, ["stability", "--crane", str(LIGHT), "--out", str(tmp_path / "s.png")]
+    )
+    assert result.exit_code == 0, result.output
+    assert "portal tips across the rails" in result.stdout
+    assert "24.7 m/s" in result.stdout
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--trolley-at", "7"], "--trolley-at = 7 m is outside the trolley's travel range"),
+        (["--load", "-3t"], "--load = '-3t'"),
+        (["--max-wind", "-1"], "--max-wind = -1.0"),
+        (["--crane", "hydropower-9000t"], "neither a preset"),
+    ],
+)
+def test_bad_input_fails_with_one_line(args, message):
+    result = runner.invoke(app, ["stability", "--no-plot", *args])
+    assert result.exit_code == 2
+    assert message in result.stderr and result.stderr.count("\n") == 1
