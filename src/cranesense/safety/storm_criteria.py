@@ -14,7 +14,8 @@ advisory wind limits):
   ``gust_window`` running mean of the wind at the crane) exceeds the load-dependent pre-alarm
   (WARNING) or alarm (DANGER) speed.
 
-:func:`assess_operation` joins them to the Table 3 verdict of
+:func:`assess_operation` joins them and the portal criteria
+(:mod:`cranesense.safety.portal_criteria`) to the Table 3 verdict of
 :func:`cranesense.safety.assess_frame`. SI units: s, m, m/s, N, kg, rad.
 """
 
@@ -30,6 +31,7 @@ import numpy as np
 
 from cranesense.safety import storm
 from cranesense.safety.criteria import assess_frame
+from cranesense.safety.portal_criteria import portal_reasons
 from cranesense.safety.verdict import Assessment, Reason, Verdict, worst
 from cranesense.spec import WHEELS, CraneSpec, Scenario
 
@@ -318,13 +320,19 @@ def assess_operation(
     crane: CraneSpec,
     operation: Operation,
 ) -> Assessment:
-    """The Table 3 verdict of :func:`assess_frame` joined with the storm criteria.
+    """The Table 3 verdict of :func:`assess_frame` joined with the storm and portal criteria.
 
     The verdict is the worst of every reason; the state fields stay those of the Table 3
-    criteria's worst moment; ``storm`` holds the carriages' and the wind's summary.
+    criteria's worst moment; ``storm`` holds the carriages' and the wind's summary, and under
+    ``portal`` the corners' and the stability margin's
+    (:func:`cranesense.safety.portal_criteria.portal_reasons`).
     """
     table3 = assess_frame(columns, nominal_wheel_load, crane.safety)
     extra, summary = storm_reasons(columns, crane, operation)
+    portal, portal_summary = portal_reasons(columns, crane, operation.hoisted_mass)
+    extra = [*extra, *portal]
+    if portal_summary:
+        summary["portal"] = portal_summary
     # stable: Table 3's own order stays within a severity, the storm's reasons follow it
     reasons = sorted((*table3.reasons, *extra), key=lambda r: -r.verdict.severity)
     return dataclasses.replace(

@@ -52,9 +52,12 @@ class Reason:
     criterion : str
         Stable id: ``wheel_load_warning``, ``wheel_load_alarm``, ``lift_off``,
         ``lateral_offset``, ``vertical_lift``, ``invalid_data``; the storm criteria
-        ``runaway``, ``brake_margin``, ``buffer_impact``, ``wind_limit``.
+        ``runaway``, ``brake_margin``, ``buffer_impact``, ``wind_limit``; the portal criteria
+        ``corner_load_warning``, ``corner_load_alarm``, ``corner_lift_off``,
+        ``stability_margin``.
     wheel : str or None
-        Wheel name for wheel criteria, else None.
+        Wheel name for wheel criteria, the corner (``A1`` .. ``B2``) for corner criteria,
+        else None.
     verdict : Verdict
         What this criterion alone implies.
     value : float

@@ -1,6 +1,7 @@
 """Crane parameter sets (typed, SI units, provenance per value) and scenario files."""
 
 from cranesense.spec.crane import (
+    CORNERS,
     WHEELS,
     Aerodynamics,
     Buffer,
@@ -36,6 +37,7 @@ from cranesense.spec.scenario import (
 )
 
 __all__ = [
+    "CORNERS",
     "WHEELS",
     "Aerodynamics",
     "Buffer",

@@ -227,6 +227,11 @@ class Gantry(_Group):
                 f"gantry.{given[0]} = {getattr(self, given[0])!r} is given but "
                 f"gantry.{missing[0]} is not: the portal needs all of {list(PORTAL_FIELDS)}"
             )
+        if given and self.cm_height >= self.rail_height:
+            raise ValueError(
+                f"gantry.cm_height = {self.cm_height!r} must be below "
+                f"gantry.rail_height = {self.rail_height!r} (the girder carries the top)"
+            )
         return self
 
     @property
