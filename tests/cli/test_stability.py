@@ -63,3 +63,38 @@ def test_bad_input_fails_with_one_line(args, message):
     result = runner.invoke(app, ["stability", "--no-plot", *args])
     assert result.exit_code == 2
     assert message in result.stderr and result.stderr.count("\n") == 1
+
+
+STORM = """name = "light-storm"
+duration = 120.0
+output_rate = 10.0
+[payload]
+mass = 0.0
+rope_length = 12.0
+[trolley]
+brake = true
+[gantry]
+brake = true
+[wind]
+mean_speed = [[0.0, 0.0], [120.0, 30.0]]
+direction = 0.0
+"""
+
+
+def test_assess_judges_the_light_cranes_storm_danger_by_corner_lift_off(tmp_path):
+    scenario = tmp_path / "light-storm.toml"
+    scenario.write_text(STORM)
+    run = tmp_path / "run.parquet"
+    result = runner.invoke(
+        app, ["simulate", str(scenario), "--crane", str(LIGHT), "--out", str(run)]
+    )
+    assert result.exit_code == 0, result.output
+    result = runner.invoke(app, ["assess", str(run), "--json"])
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.stdout)
+    assert data["verdict"] == "DANGER"
+    lifted = {r["wheel"] for r in data["reasons"] if r["criterion"] == "corner_lift_off"}
+    assert lifted == {"A1", "A2"}
+    assert data["storm"]["portal"]["stability_margin_min"] <= 1.0
+    # beside the trolley's own criteria, which stay as they are
+    assert "brake_margin" in {r["criterion"] for r in data["reasons"]}
