@@ -35,26 +35,27 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cranesense.spec import CraneSpec
-from cranesense.spec.crane import CORNERS
+from cranesense.physics.model import PORTAL_CHANNELS
+from cranesense.physics.portal import CORNER_SIGNS as _CORNER_SIGNS
+from cranesense.physics.portal import MARGIN_CAP
+from cranesense.spec import CORNERS, CraneSpec
 
-CORNER_SIGNS = np.array([(-1.0, -1.0), (-1.0, 1.0), (1.0, -1.0), (1.0, 1.0)])
-"""``(x, y)`` sign of each corner ``A1, A2, B1, B2`` (times ``span/2``, ``base/2``)."""
-
-PORTAL_CHANNELS: tuple[str, ...] = (
-    *(f"gantry_load_{c}" for c in CORNERS),
-    *(f"gantry_lift_{c}" for c in CORNERS),
-    "gantry_tilt_x",
-    "gantry_tilt_y",
-    "gantry_sway_x",
-    "gantry_sway_y",
+__all__ = [
+    "CORNER_SIGNS",
+    "MARGIN_CAP",
+    "PORTAL_CHANNELS",
+    "PortalLayout",
+    "SwayHinge",
+    "portal_layout",
     "stability_margin",
-)
-"""The portal's output channels (the reduced model's names; NaN on a crane without a portal)."""
+    "static_corner_loads",
+    "sway_hinges",
+]
 
-MARGIN_CAP = 100.0
-"""Largest stability margin reported: a portal with no overturning load reads this [-]
-(the reduced model's cap)."""
+CORNER_SIGNS = np.array(_CORNER_SIGNS)
+"""``(x, y)`` sign of each corner ``A1, A2, B1, B2`` (times ``span/2``, ``base/2``): the reduced
+model's."""
+
 LEG_SHARE = 0.35
 """Legs' share of the structure's mass (the preset's provenance: about a third in the legs)."""
 BOGIE_SHARE = 0.02
