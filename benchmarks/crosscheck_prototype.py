@@ -53,13 +53,18 @@ from cranesense.prototype.crosscheck import (
 from cranesense.prototype.model import PrototypeModel
 from cranesense.prototype.simulation import run_models
 from cranesense.spec import WHEELS, load_crane, load_scenario, parse_scenario
-from cranesense.spec.crane import CORNERS
+from cranesense.spec.crane import CORNERS, PORTAL_FIELDS, CraneSpec
 
 VARIANTS = {
     "prototype": PrototypeOptions(),
     "point gate": PrototypeOptions(point_payload=True),
     "point gate, rigid rope": PrototypeOptions(point_payload=True, rope_rigidity=1e12),
 }
+
+
+def rigid_gantry() -> CraneSpec:
+    """The preset with its girder rails on a rigid gantry (no portal model)."""
+    return load_crane().with_values(gantry=dict.fromkeys(PORTAL_FIELDS))
 
 
 def table(rows: list[tuple[str, Agreement]]) -> str:
@@ -122,8 +127,9 @@ def _crossings(t: np.ndarray, x: np.ndarray) -> float:
 
 
 def impedance_study() -> str:
-    """Trolley dropped 0.5 mm onto its rails, 20 t gate hanging: heave and landing peak."""
-    crane = load_crane()
+    """Trolley dropped 0.5 mm onto its rails, 20 t gate hanging: heave and landing peak (on a
+    rigid gantry: the portal's own heave on its corners would couple in)."""
+    crane = rigid_gantry()
     sc = parse_scenario(
         {
             "name": "drop",
@@ -174,7 +180,7 @@ def flange_study() -> str:
     and wheel springs: the rigid body's (mass matrix with the centre of mass 1 m above the
     rails) and the reduced model's equations' (diagonal mass matrix).
     """
-    crane = load_crane().with_values(trolley={"lateral_friction": 0.0})
+    crane = rigid_gantry().with_values(trolley={"lateral_friction": 0.0})
     sc = load_scenario("calm").replace(
         name="flange-impact",
         duration=0.6,
@@ -429,9 +435,10 @@ def main() -> None:
     print("RMS wheel-load difference relative to nominal, outside impact transients;")
     print("worst sample: largest single difference, every sample included.\n")
     print(table(rows))
-    print("\nContact impedance: trolley dropped 0.5 mm onto its rails with the 20 t gate.\n")
+    print("\nContact impedance: trolley dropped 0.5 mm onto its rails with the 20 t gate,")
+    print("rigid gantry.\n")
     print(impedance_study())
-    print("\nFlange impact: 29 deg sideways swing on frictionless rails.\n")
+    print("\nFlange impact: 29 deg sideways swing on frictionless rails, rigid gantry.\n")
     print(flange_study())
     print("\nCarriages: end-buffer impact and storm slide.\n")
     print(carriage_study())
