@@ -3,15 +3,18 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import mujoco
 import numpy as np
 import pytest
 
-from cranesense.physics.simulation import payload_mass
+from cranesense.physics.simulation import nominal_wheel_loads, payload_mass
 from cranesense.prototype.model import PrototypeModel
 from cranesense.prototype.portal import MARGIN_CAP, sway_hinges
 from cranesense.prototype.simulation import run_models, simulate
+from cranesense.safety.stability import critical_winds
+from cranesense.spec import load_crane
 from cranesense.spec.crane import CORNERS
 
 from .conftest import G, period, still
@@ -230,3 +233,37 @@ def test_gantry_buffer_impact_on_the_portal(crane, rigid_gantry):
     end_2, end_1 = loads[1] + loads[3], loads[0] + loads[2]
     buffer_only = portal["buffer_force_gantry"][k] * crane.gantry.buffer.height / crane.gantry.base
     assert end_2 - end_1 > 5 * buffer_only
+
+
+LIGHT = Path(__file__).parents[2] / "docs" / "cranes" / "light-portal.toml"
+
+
+@pytest.mark.parametrize(
+    ("axis", "windward"), [("x", ("A1", "A2")), ("y", ("A1", "B1"))], ids=["across", "along"]
+)
+def test_light_portal_tips_at_the_critical_wind_of_cranesense_stability(axis, windward):
+    """The light crane file of ``cranesense stability``, empty beam, trolley braked at
+    mid-span, rail clamps set, wind ramped from 85% to 115% of its critical overturning speed:
+    the windward
+    corners unload as the wind passes it (2% early across the rails, measured: the light
+    frame's sway moves its weight leeward)."""
+    crane = load_crane(LIGHT)
+    sc = still(duration=10.0, payload={"mass": 0.0})
+    critical = critical_winds(crane, payload_mass(crane, sc), 0.0, nominal_wheel_loads(crane, sc))
+    v = critical["overturn_across_rails" if axis == "x" else "overturn_along_rails"]
+    sc = sc.replace(
+        # on its brakes alone the crane would slide along the rails first (at 22 m/s)
+        gantry={"rail_clamps": True},
+        wind={
+            "mean_speed": [[0.0, 0.85 * v], [10.0, 1.15 * v]],
+            "direction": 0.0 if axis == "x" else math.pi / 2,
+            "turbulence": "none",
+        },
+    )
+    r = simulate(sc, crane)
+    unloaded = np.flatnonzero(sum(r[f"gantry_load_{c}"] for c in windward) <= 0.0)
+    assert unloaded.size, "the windward corners never unloaded"
+    k = int(unloaded[0])
+    assert r["wind_speed"][k] == pytest.approx(v, rel=0.05)
+    assert r["stability_margin"][k] == pytest.approx(1.0, abs=1e-6)
+    assert all(r[f"gantry_lift_{c}"][-1] > 0.0 for c in windward)
