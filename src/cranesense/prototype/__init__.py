@@ -4,7 +4,8 @@ A multibody model generated from the crane spec (:mod:`~cranesense.prototype.mjc
 to the spec's wheel and flange stiffness (:mod:`~cranesense.prototype.model`), driven by the same
 scenario inputs and gusts as the reduced-order model and producing its channels
 (:mod:`~cranesense.prototype.simulation`), so that either can feed the design of experiments and
-each checks the other (:mod:`~cranesense.prototype.crosscheck`, ``docs/validation.md``).
+each checks the other (:mod:`~cranesense.prototype.crosscheck`, ``docs/validation.md``). On a
+crane with a portal the gantry is the portal (:mod:`~cranesense.prototype.portal`).
 """
 
 from cranesense.prototype.liftoff import lifted, liftoff_times

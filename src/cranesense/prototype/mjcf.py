@@ -1,9 +1,13 @@
 """The prototype's MJCF, generated from a crane spec and a scenario (no hand-kept XML).
 
 Bodies (SI units: m, kg, kg*m^2, N, rad): the gantry on a slide along ``y`` carries the girder
-rails; the trolley rides on it with six joints (travel ``x``, lateral slide ``y``, heave ``z``,
-yaw, pitch, roll: a free body whose travel a brake can hold); four running wheels, hinged, with
-sphere collision geoms, rolling without slip (an equality); the rope as a Cardan joint at the
+rails (on a crane with a portal the gantry is the portal's base, heaving and tilting on four
+corner contacts on two ground rails, with the sill beams on it and the legs and girder on two
+sway hinges above it, the girder carrying the rails: :func:`_portal`,
+:mod:`cranesense.prototype.portal`); the trolley rides on it with six joints (travel ``x``,
+lateral slide ``y``, heave ``z``, yaw, pitch, roll: a free body whose travel a brake can hold);
+four running wheels, hinged, with sphere collision geoms, rolling without slip (an equality);
+the rope as a Cardan joint at the
 drum (swing angles ``theta`` about ``-y`` and ``phi`` about ``x``, the reduced model's own
 coordinates; a ball joint would let the load spin freely about the rope, which 4 falls of
 reeving do not) and a slide along it, its length held by the winch, a position servo whose
@@ -29,9 +33,9 @@ pitches the trolley; a second tendon, limited a stroke further out, is the end s
 solid buffer. Limits push only, as a buffer does.
 
 Every contact is an explicit ``<pair>``: otherwise MuJoCo mixes the two geoms' solver
-parameters and takes the larger friction. The pairs' and the buffers' stiffness is calibrated
-after compiling; the values written here, and the drives' and winch's gains and the brakes'
-limits, are placeholders.
+parameters and takes the larger friction; the portal's corners too. The pairs' and the buffers'
+stiffness is calibrated after compiling; the values written here, and the drives' and winch's
+gains and the brakes' limits, are placeholders.
 """
 
 from __future__ import annotations

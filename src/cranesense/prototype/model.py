@@ -10,7 +10,8 @@ configuration, whatever the pose). At rest that is a spring of stiffness ``S / (
 a spring-damper ``S / (d R)``, ``B / (d R)`` plus an added mass ``1 / R`` along the normal.
 ``S`` and ``B`` are therefore set from the ``R`` MuJoCo computes, so that every wheel has the
 spec's stiffness and the reduced model's damping, and every flange guide a quarter of the
-flange's. The added mass is the price of the constraint's implicitness: it lowers the heave and
+flange's, and every portal corner the spec's ``corner_stiffness`` with the reduced model's
+damping. The added mass is the price of the constraint's implicitness: it lowers the heave and
 pitch frequencies by ``sqrt(m / (m + sum(1 / R)))`` and with them the peaks of landing impacts
 (:attr:`PrototypeOptions.impedance`).
 
@@ -38,6 +39,10 @@ every output sample.
 
 End buffers are tendon limits (:mod:`cranesense.prototype.mjcf`), calibrated like the contacts:
 ``S = k d R``, ``B = c d R`` with ``R`` MuJoCo's regulariser of the limit row.
+
+The portal (on a crane file with one) starts seated under its loads and the run's first wind
+(:meth:`PrototypeModel._seated_portal`); the wind on the structure is applied on the swaying
+frame at the spec's centres of pressure, relative to the frame's motion there.
 
 SI units: m, s, kg, N, N*m, rad.
 """
