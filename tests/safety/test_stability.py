@@ -131,3 +131,14 @@ def test_stability_agrees_with_the_simulated_lift_off_of_a_light_crane(light):
     assert run["gantry_load_A1"][lifted] <= 0.0 and run["gantry_load_B1"][lifted] > 0.0
     assert run["stability_margin"][lifted] <= 1.0 + 1e-3
     assert not (np.abs(run["trolley_speed"][: lifted + 1]) > 0.01).any()
+
+
+@pytest.mark.parametrize("profile", ["none", "gbt3811", "power"])
+def test_the_statics_profile_is_the_models(crane, profile):
+    from cranesense.physics.wind import speed_factor
+
+    mine = crane.with_values(aerodynamics={"height_profile": profile, "profile_exponent": 0.2})
+    for h in (5.0, 10.0, 25.0, 31.25):
+        assert st.speed_factor(mine, h) == pytest.approx(
+            speed_factor(profile, h, 10.0, 0.2), rel=1e-12
+        )
