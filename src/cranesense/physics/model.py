@@ -14,7 +14,7 @@ import numpy as np
 from numba import njit
 
 from cranesense.physics.carriage import PIN_SHEAR_TIME, brake_forces, buffer_force
-from cranesense.physics.portal import portal_accelerations, stability_margin
+from cranesense.physics.portal import corner_load, portal_accelerations, stability_margin
 from cranesense.physics.swing import (
     carriage_inertia,
     load_velocity,
@@ -385,8 +385,6 @@ def evaluate(
     ds[PIN] = pin_rate
 
     portal = p[PORTAL] > 0.0
-    corners = np.empty(4)
-    heights = np.empty(4)
     v_sum = mx_t = my_t = 0.0
     if portal:
         # the trolley's wheels on the girder, about the portal's centre
@@ -402,7 +400,7 @@ def evaluate(
             p[K_SX], p[C_SX], p[K_SY], p[C_SY], p[M_SW], g, v_sum, mx_t, my_t,
             p[SHARE_GX] * f_gx + f_tx + tension * ex - m_t * x_dd,
             p[SHARE_GY] * f_gy + f_ty + tension * ey - p[M_SW] * y_dd,
-            p[HB_G] * f_buf_g, corners, heights,
+            p[HB_G] * f_buf_g,
         )  # fmt: skip
         ds[GW] = s[GWD]
         ds[GWD] = w_dd
@@ -459,9 +457,14 @@ def evaluate(
         ch[34] = f_brake_g
         ch[35] = max(s[PIN], 0.0)
         if portal:
+            corners = np.empty(4)
             for i in range(4):
+                corners[i], z = corner_load(
+                    i, s[GW], s[GWD], s[GTX], s[GTXD], s[GTY], s[GTYD],
+                    p[HALF_SPAN], p[HALF_BASE], p[K_C], p[C_C],
+                )  # fmt: skip
                 ch[_CH_CORNER + i] = corners[i]
-                ch[_CH_LIFT + i] = max(heights[i], 0.0)
+                ch[_CH_LIFT + i] = max(z, 0.0)
             ch[_CH_PORTAL] = s[GTX]
             ch[_CH_PORTAL + 1] = s[GTY]
             ch[_CH_PORTAL + 2] = s[GUX]

@@ -33,7 +33,30 @@ MARGIN_CAP = 100.0
 """Largest stability margin reported: a portal with no overturning load reads this [-]."""
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
+def corner_load(
+    i: int,
+    w: float,
+    w_d: float,
+    tilt_x: float,
+    tilt_x_d: float,
+    tilt_y: float,
+    tilt_y_d: float,
+    half_span: float,
+    half_base: float,
+    k: float,
+    c: float,
+) -> tuple[float, float]:
+    """Load of corner ``i`` (``A1, A2, B1, B2``) [N] and its height above its rail [m]
+    (negative while compressed)."""
+    x = half_span if i >= 2 else -half_span  # CORNER_SIGNS, as arithmetic
+    y = half_base if i % 2 == 1 else -half_base
+    z = w - tilt_x * x - tilt_y * y
+    z_d = w_d - tilt_x_d * x - tilt_y_d * y
+    return contact_load(-z, -z_d, k, c), z
+
+
+@njit(cache=True, inline="always")
 def portal_accelerations(
     w: float,
     w_d: float,
@@ -65,10 +88,8 @@ def portal_accelerations(
     girder_force_x: float,
     girder_force_y: float,
     base_moment_y: float,
-    corners: np.ndarray,
-    heights: np.ndarray,
 ) -> tuple[float, float, float, float, float]:
-    """Heave, tilt and sway accelerations of the portal; corner loads into ``corners``.
+    """Heave, tilt and sway accelerations of the portal.
 
     Parameters
     ----------
@@ -94,24 +115,17 @@ def portal_accelerations(
         times the base's acceleration along ``y`` [N].
     base_moment_y
         Moment of forces on the base about the ground line for ``tilt_y`` (buffer) [N*m].
-    corners, heights
-        Out: the four corner loads [N] and each corner's height above its rail [m]
-        (negative while compressed).
     """
     q_w = -mass * g - trolley_load
     q_x = trolley_moment_x
     q_y = trolley_moment_y + base_moment_y
     for i in range(4):
-        x = CORNER_SIGNS[i][0] * half_span
-        y = CORNER_SIGNS[i][1] * half_base
-        z = w - tilt_x * x - tilt_y * y
-        z_d = w_d - tilt_x_d * x - tilt_y_d * y
-        n = contact_load(-z, -z_d, k, c)
-        corners[i] = n
-        heights[i] = z
+        n, _ = corner_load(
+            i, w, w_d, tilt_x, tilt_x_d, tilt_y, tilt_y_d, half_span, half_base, k, c
+        )
         q_w += n
-        q_x -= x * n
-        q_y -= y * n
+        q_x -= (half_span if i >= 2 else -half_span) * n
+        q_y -= (half_base if i % 2 == 1 else -half_base) * n
     # the frame's elastic force: back on the girder lump, forward on the base at its height
     elastic_x = k_sx * sway_x + c_sx * sway_x_d
     elastic_y = k_sy * sway_y + c_sy * sway_y_d
