@@ -12,10 +12,12 @@ import typer
 from rich.table import Table
 
 from cranesense.cli._common import console, fail, user_errors
+from cranesense.cli.envelope_whole import parse_criteria, whole_crane_envelope
 from cranesense.doe.envelope import liftoff_wind_speed, operating_envelope, wind_sweep
 from cranesense.physics.simulation import nominal_wheel_loads_for
 from cranesense.report.envelope_figure import envelope_figure, save_figure
 from cranesense.safety import storm
+from cranesense.safety.wind_envelope import CRITERIA
 from cranesense.spec import WHEELS, CraneSpec, load_crane
 
 SWEEP_TOP = 150.0
@@ -91,8 +93,72 @@ def envelope(
         ),
     ] = True,
     as_json: Annotated[bool, typer.Option("--json", help="Print the grid as JSON.")] = False,
+    whole_crane: Annotated[
+        bool,
+        typer.Option(
+            "--whole-crane",
+            help="The whole crane's safe region over wind speed and direction instead, with "
+            "the criterion that binds (options below; --winds, --torques, --loads, "
+            "--direction and --liftoff are the trolley envelope's).",
+        ),
+    ] = False,
+    load: Annotated[
+        str, typer.Option("--load", help="--whole-crane: hoisted gate mass (t or kg).")
+    ] = "20t",
+    trolley_at: Annotated[
+        float, typer.Option("--trolley-at", help="--whole-crane: trolley from mid-span [m].")
+    ] = 0.0,
+    torque: Annotated[
+        float | None,
+        typer.Option(
+            "--torque",
+            help="--whole-crane: trolley wheel torque of the simulated runs [N*m] "
+            "(default the crane's advisory trolley_torque_max).",
+        ),
+    ] = None,
+    directions: Annotated[
+        int,
+        typer.Option("--directions", help="--whole-crane: wind directions over the circle."),
+    ] = 24,
+    max_wind: Annotated[
+        float,
+        typer.Option(
+            "--max-wind", help="--whole-crane: highest wind of the simulated search [m/s]."
+        ),
+    ] = 80.0,
+    criteria: Annotated[
+        str,
+        typer.Option(
+            "--criteria",
+            help="--whole-crane: comma list of trolley_wheel, trolley_slide, gantry_corner, "
+            "gantry_slide, overturning.",
+        ),
+    ] = ",".join(CRITERIA),
+    clamps: Annotated[
+        bool, typer.Option("--clamps", help="--whole-crane: the gantry's rail clamps set.")
+    ] = False,
+    csv_out: Annotated[
+        Path | None,
+        typer.Option("--csv", metavar="CSV", help="--whole-crane: write the boundary as CSV."),
+    ] = None,
 ) -> None:
-    """Minimum wheel-load ratio over mean wind speed x trolley torque, per hoisted load."""
+    """Minimum wheel-load ratio over mean wind speed x trolley torque, per hoisted load; with
+    --whole-crane, the safe region over wind speed and direction for the whole crane."""
+    if whole_crane:
+        gate = parse_mass(load, "--load")
+        if not math.isfinite(trolley_at):
+            fail(f"--trolley-at = {trolley_at!r}: expected metres from mid-span")
+        if torque is not None and not (math.isfinite(torque) and torque >= 0.0):
+            fail(f"--torque = {torque!r}: a wheel torque must be zero or positive")
+        if not 1 <= directions <= 360:
+            fail(f"--directions = {directions}: expected 1 to 360 directions")
+        if not (math.isfinite(max_wind) and max_wind > 0.0):
+            fail(f"--max-wind = {max_wind!r}: a wind speed must be positive")
+        whole_crane_envelope(
+            crane, gate, trolley_at, torque, directions, max_wind, parse_criteria(criteria),
+            clamps, out, csv_out, as_json,
+        )  # fmt: skip
+        return
     wind_grid = parse_range(winds, "--winds")
     torque_grid = parse_range(torques, "--torques")
     masses = [parse_mass(m) for m in loads.split(",") if m.strip()]

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cranesense.physics.simulation import on_open_rails, simulate_batch
+from cranesense.physics.simulation import RunResult, on_open_rails, simulate_batch
 from cranesense.scenario import ramp_scenario
 from cranesense.spec import WHEELS, CraneSpec
 
@@ -130,3 +130,65 @@ def liftoff_wind_speed(
         else:
             high = mid
     return high
+
+
+def onset_wind_speeds(
+    crane: CraneSpec,
+    directions: Sequence[float],
+    upper: Sequence[float],
+    torque: float,
+    payload_mass: float,
+    unsafe: Callable[[RunResult], bool],
+    step: float = 4.0,
+    tolerance: float = 0.5,
+    **scenario_options: object,
+) -> np.ndarray:
+    """Lowest mean wind speed per direction at which a run is ``unsafe``, up to ``upper``.
+
+    One run like :func:`operating_envelope`'s per (direction, speed): the speeds ``step``,
+    ``2 step``, ... below each direction's ``upper`` [m/s] and ``upper`` itself are simulated in
+    one batch, and the first unsafe bracket is refined by bisection to ``tolerance``, all
+    directions in one batch per halving. As in :func:`liftoff_wind_speed` the response need
+    not be monotonic, so this is the first onset on the scan. ``inf`` where no run up to
+    ``upper`` is unsafe (or ``upper`` is not positive and finite). ``unsafe`` judges one run
+    (the caller's criteria: ``doe`` does not judge). SI units: rad, m/s, N*m, kg.
+    """
+    theta = np.asarray(directions, dtype=float)
+    top = np.asarray(upper, dtype=float)
+    if theta.shape != top.shape or theta.ndim != 1:
+        raise ValueError("directions and upper must be 1-D and of the same length")
+    if not (step > 0.0 and tolerance > 0.0):
+        raise ValueError("step and tolerance must be positive")
+
+    def judge(pairs: list[tuple[int, float]]) -> list[bool]:
+        runs = [
+            ramp_scenario(v, torque, payload_mass, float(theta[i]), **scenario_options)  # type: ignore[arg-type]
+            for i, v in pairs
+        ]
+        return [bool(unsafe(r)) for r in simulate_batch(runs, on_open_rails(crane))] if runs else []
+
+    pairs: list[tuple[int, float]] = []
+    for i, t in enumerate(top):
+        if not (np.isfinite(t) and t > 0.0):
+            continue
+        speeds = np.arange(step, t, step)
+        pairs += [(i, float(v)) for v in speeds if v < t - 1e-9] + [(i, float(t))]
+    onset = np.full(theta.size, np.inf)
+    low = np.zeros(theta.size)
+    for (i, v), bad in zip(pairs, judge(pairs), strict=True):
+        if bad and not np.isfinite(onset[i]):
+            onset[i] = v
+        elif not bad and not np.isfinite(onset[i]):
+            low[i] = v
+    while True:
+        active = [
+            i for i in range(theta.size) if np.isfinite(onset[i]) and onset[i] - low[i] > tolerance
+        ]
+        if not active:
+            return onset
+        mids = [(i, 0.5 * (low[i] + onset[i])) for i in active]
+        for (i, v), bad in zip(mids, judge(mids), strict=True):
+            if bad:
+                onset[i] = v
+            else:
+                low[i] = v
