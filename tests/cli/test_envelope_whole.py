@@ -123,3 +123,27 @@ def test_bad_input_is_a_one_line_error(tmp_path, args):
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and lines[0].startswith("error:")
     assert args[0] in lines[0]
+
+
+def test_a_stricter_wheel_alarm_makes_the_trolley_wheel_bind(tmp_path):
+    from cranesense.cli.envelope_whole import trolley_unsafe
+    from cranesense.physics.simulation import on_open_rails, simulate_batch
+    from cranesense.scenario import ramp_scenario
+    from cranesense.spec import load_crane
+
+    preset = Path(__file__).parents[2] / "src" / "cranesense" / "spec" / "presets"
+    text = (preset / "hydropower-150t.toml").read_text()
+    text = text.replace("wheel_load_warning = { value = 0.10", "wheel_load_warning = { value = 0.02")
+    text = text.replace("wheel_load_alarm = { value = 0.20", "wheel_load_alarm = { value = 0.04")
+    strict = tmp_path / "strict.toml"
+    strict.write_text(text)
+    data = _run(tmp_path, "--crane", str(strict), "--directions", "1", "--max-wind", "20")
+    row = data["boundary"][0]
+    assert row["binding"] == "trolley_wheel"
+    onset = row["wind_speed"]
+    assert onset < row["onsets"]["trolley_slide"]
+    # the onset's run is DANGER and one tolerance (0.5 m/s) below it is not
+    spec = load_crane(strict)
+    runs = [ramp_scenario(v, data["trolley_torque"], 20000.0, 0.0) for v in (onset, onset - 0.5)]
+    unsafe = trolley_unsafe(spec)
+    assert [unsafe(r) for r in simulate_batch(runs, on_open_rails(spec))] == [True, False]
