@@ -133,8 +133,10 @@ def test_a_stricter_wheel_alarm_makes_the_trolley_wheel_bind(tmp_path):
 
     preset = Path(__file__).parents[2] / "src" / "cranesense" / "spec" / "presets"
     text = (preset / "hydropower-150t.toml").read_text()
-    text = text.replace("wheel_load_warning = { value = 0.10", "wheel_load_warning = { value = 0.02")
-    text = text.replace("wheel_load_alarm = { value = 0.20", "wheel_load_alarm = { value = 0.04")
+    for name, old, new in (("warning", "0.10", "0.02"), ("alarm", "0.20", "0.04")):
+        text = text.replace(
+            f"wheel_load_{name} = {{ value = {old}", f"wheel_load_{name} = {{ value = {new}"
+        )
     strict = tmp_path / "strict.toml"
     strict.write_text(text)
     data = _run(tmp_path, "--crane", str(strict), "--directions", "1", "--max-wind", "20")

@@ -141,3 +141,29 @@ def test_a_crane_without_a_portal_is_refused(crane):
         we.statics_onsets(plain, [0.0], 1500.0, 0.0, nominal_wheel_loads_for(plain, 1500.0))
     with pytest.raises(ValueError, match="finite"):
         we.statics_onsets(crane, [math.nan], 1500.0, 0.0, nominal_wheel_loads_for(crane, 1500.0))
+
+
+@pytest.mark.parametrize(
+    ("which", "carriage", "top", "gate", "degrees"),
+    [("preset", "gantry", 50.0, 20000.0, 90.0), ("light", "trolley", 20.0, 0.0, 30.0)],
+)
+def test_the_corner_onset_is_the_simulated_one_on_a_slow_ramp(
+    crane, which, carriage, top, gate, degrees
+):
+    from cranesense.physics.simulation import simulate_batch
+    from cranesense.scenario import storm_ramp
+    from cranesense.spec import CORNERS
+
+    c = crane if which == "preset" else load_crane(LIGHT)
+    theta = math.radians(degrees)
+    ramp = storm_ramp(carriage, top, 200.0, payload_mass=gate, output_rate=10.0,
+                      wind={"direction": theta})  # fmt: skip
+    run = simulate_batch([ramp], c)[0]
+    on, hoisted = _onsets(c, gate, [theta])
+    loads = np.column_stack([run[f"gantry_load_{k}"] for k in CORNERS])
+    nominal = st.static_corner_load_array(c, run["trolley_x"], hoisted)
+    fired = np.max(np.abs(loads / nominal - 1.0), axis=1) >= c.safety.corner_load_alarm
+    assert fired.any()
+    simulated = float(run["wind_speed"][np.argmax(fired)])
+    # the ramp is slow (0.25 m/s per s at most): the load hangs still, the portal sways little
+    assert simulated == pytest.approx(on["gantry_corner"][0], rel=0.01)

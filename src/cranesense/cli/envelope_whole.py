@@ -108,6 +108,7 @@ def whole_crane_envelope(
         if c in statics
     }
     checked = np.full(coarse.size, np.nan)
+    wheel = np.full(coarse.size, np.inf)
     if "trolley_wheel" in criteria:
         bound = we.binding(on)[0] if on else np.full(coarse.size, np.inf)
         checked = np.minimum(bound, max_wind)
@@ -126,9 +127,10 @@ def whole_crane_envelope(
         top,
         f"{spec.name}: the whole crane in wind, gate {load / 1000:g} t, trolley at "
         f"{trolley_at:+g} m, gantry on its brakes{' and clamps' if clamps else ''}, "
-        f"trolley driven at {drive:,.0f} N*m",
-        markers=[(float(t), float(v)) for t, v in zip(coarse, checked, strict=True)
-                 if math.isfinite(v) and v <= top],
+        f"trolley driven at {drive:,.0f} N*m"
+        + ("" if len(criteria) == len(we.CRITERIA) else f"\ncriteria: {', '.join(criteria)}"),
+        markers=[(float(t), float(v)) for t, v, w in zip(coarse, checked, wheel, strict=True)
+                 if math.isfinite(v) and v <= top and math.isinf(w)],
     )  # fmt: skip
     save_figure(fig, out)
     rows = _rows(coarse, boundary, binds, on, checked, criteria)
@@ -189,6 +191,8 @@ def _json(
         "trolley_position": trolley_at,
         "trolley_torque": drive,
         "gantry_clamps": clamps,
+        "trolley_hold": "drive",
+        "gantry_hold": "brakes and clamps" if clamps else "brakes",
         "reference_height": spec.aerodynamics.reference_height,
         "height_profile": spec.aerodynamics.height_profile,
         "direction_convention": "deg from +x towards +y, the direction the wind blows towards",

@@ -47,7 +47,8 @@ def whole_envelope_figure(
     criterion names to their onsets on it (``inf`` where never). Inside the boundary (the lowest
     onset) the crane is safe; beyond it each direction is coloured by the criterion that binds
     there, and every criterion's own onset is drawn as a line. ``markers`` = (direction [rad],
-    speed [m/s]) points, e.g. where the trolley's wheel criteria were simulated.
+    speed [m/s]) points, e.g. how far the trolley's wheel criteria were simulated without a
+    DANGER.
     """
     names = list(onsets)
     table = np.vstack([np.asarray(onsets[c], dtype=float) for c in names])
@@ -97,12 +98,14 @@ def whole_envelope_figure(
     handles += [Line2D([], [], color="black", linewidth=2.0, label="boundary (first DANGER)")]
     handles += [
         Line2D([], [], color=COLOURS[c], linewidth=1.0, linestyle="--", label=f"onset: {c}")
-        for c in names
+        for k, c in enumerate(names)
+        if np.any(table[k] <= top)
     ]
     if markers:
         handles.append(
             Line2D([], [], linestyle="none", marker="o", markersize=3.5,
-                   color=COLOURS["trolley_wheel"], label="trolley wheel runs: boundary checked")
+                   color=COLOURS["trolley_wheel"],
+                   label="trolley wheels simulated to here: no DANGER")
         )  # fmt: skip
     fig.legend(handles=handles, loc="outside right center", fontsize=8, frameon=False)
     ax.set_title(
