@@ -130,6 +130,12 @@ def test_stability_agrees_with_the_simulated_lift_off_of_a_light_crane(light):
     lifted = np.argmax(_lifted(run))
     assert run["gantry_load_A1"][lifted] <= 0.0 and run["gantry_load_B1"][lifted] > 0.0
     assert run["stability_margin"][lifted] <= 1.0 + 1e-3
+    # rail B carries the whole crane; rail A's bogies rise off their rails
+    weight = sum(st.static_corner_loads(light, 0.0, hoisted).values())
+    assert run["gantry_load_B1"][lifted] + run["gantry_load_B2"][lifted] == pytest.approx(
+        weight, rel=0.01
+    )
+    assert run["gantry_lift_A1"][lifted + 3] > 0.0 and run["gantry_lift_B1"][lifted + 3] == 0.0
     assert not (np.abs(run["trolley_speed"][: lifted + 1]) > 0.01).any()
 
 
