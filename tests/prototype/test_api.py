@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cranesense.physics.model import CHANNELS
+from cranesense.physics.model import CHANNELS, PORTAL_CHANNELS
 from cranesense.physics.simulation import SimulationError, nominal_wheel_loads
 from cranesense.physics.simulation import simulate as simulate_reduced
 from cranesense.prototype import simulate, simulate_batch
@@ -29,7 +29,9 @@ def test_channels_grid_and_nominal_loads_are_the_reduced_models(crane, short_haz
     np.testing.assert_allclose(proto.time, reduced.time, atol=1e-9)
     assert proto.nominal_wheel_load == nominal_wheel_loads(crane, short_hazard)
     for name, values in proto.channels.items():
-        assert values.shape == proto.time.shape and np.all(np.isfinite(values)), name
+        # the prototype has no portal yet (issue 14, item 3): its portal channels are NaN
+        finite = np.isnan(values) if name in PORTAL_CHANNELS else np.isfinite(values)
+        assert values.shape == proto.time.shape and np.all(finite), name
     # channels that are inputs are the reduced model's own
     np.testing.assert_allclose(proto["wind_speed"], reduced["wind_speed"], rtol=1e-12)
     np.testing.assert_allclose(proto["hoist_speed"], reduced["hoist_speed"], rtol=1e-12)

@@ -23,6 +23,7 @@ import numpy as np
 import pyarrow as pa
 
 from cranesense.doe.layout import PARTS, SCENARIOS, part_stem, run_name, write_bytes
+from cranesense.physics.model import PORTAL_CHANNELS
 from cranesense.physics.simulation import RunResult, nominal_wheel_loads, payload_mass
 from cranesense.scenario import ramp_scenario, scenario_toml
 from cranesense.spec import WHEELS, CraneSpec, Scenario, SpecError
@@ -267,7 +268,9 @@ def _failure(result: RunResult | Exception) -> str | None:
     if missing:
         return f"the model gave no channel {', '.join(missing)}"
     bad = np.zeros(len(result.time), dtype=bool)
-    for values in result.channels.values():
+    for name, values in result.channels.items():
+        if name in PORTAL_CHANNELS and np.isnan(values).all():
+            continue  # a crane or model without the portal, not a diverged run
         bad |= ~np.isfinite(values)
     if bad.any():
         k = int(np.argmax(bad))
@@ -284,7 +287,12 @@ def _table(good: Sequence[tuple[int, RunResult]], crane: CraneSpec) -> pa.Table:
     columns: dict[str, np.ndarray] = {
         RUN: np.repeat(np.array([run for run, _ in good], dtype=np.int64), lengths)
     }
+    # the portal's channels only where the model has the portal (the reduced model on a crane
+    # with one; the prototype has none yet): NaN columns would only fill the dataset
+    portal = crane.gantry.has_portal and good[0][1].model == "reduced"
     for name in names:
+        if name in PORTAL_CHANNELS and not portal:
+            continue
         columns[name] = np.concatenate(
             [np.asarray(r.channels[name], dtype=np.float64) for _, r in good]
         )
