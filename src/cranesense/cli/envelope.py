@@ -123,7 +123,8 @@ def envelope(
     max_wind: Annotated[
         float,
         typer.Option(
-            "--max-wind", help="--whole-crane: highest wind of the simulated search [m/s]."
+            "--max-wind",
+            help="--whole-crane: highest wind of the simulated search and of the plot [m/s].",
         ),
     ] = 80.0,
     criteria: Annotated[
