@@ -10,7 +10,6 @@ from cranesense.physics.simulation import SimulationError, nominal_wheel_loads
 from cranesense.physics.simulation import simulate as simulate_reduced
 from cranesense.prototype import simulate, simulate_batch
 from cranesense.prototype.model import PrototypeModel
-from cranesense.prototype.portal import PORTAL_CHANNELS
 from cranesense.prototype.simulation import run_models
 from cranesense.spec import load_scenario
 
@@ -31,9 +30,7 @@ def test_channels_grid_and_nominal_loads_are_the_reduced_models(crane, short_haz
     np.testing.assert_allclose(proto.time, reduced.time, atol=1e-9)
     assert proto.nominal_wheel_load == nominal_wheel_loads(crane, short_hazard)
     for name, values in proto.channels.items():
-        # the prototype has no portal yet (issue 14, item 3): its portal channels are NaN
-        finite = np.isnan(values) if name in PORTAL_CHANNELS else np.isfinite(values)
-        assert values.shape == proto.time.shape and np.all(finite), name
+        assert values.shape == proto.time.shape and np.all(np.isfinite(values)), name
     # channels that are inputs are the reduced model's own
     np.testing.assert_allclose(proto["wind_speed"], reduced["wind_speed"], rtol=1e-12)
     np.testing.assert_allclose(proto["hoist_speed"], reduced["hoist_speed"], rtol=1e-12)

@@ -6,6 +6,7 @@ import os
 import re
 import shutil
 import subprocess
+import time
 
 from tests.cli.test_serve import CLI, free_port, wait_http
 from tests.web.chromium import needs_browser, wait_for
