@@ -123,3 +123,23 @@ def test_shipped_table_matches_the_preset(crane):
     assert shipped_table(crane.with_values(advisory={"horizon": 5.0})) is None
     # the alarm's thresholds do not enter the table
     assert shipped_table(crane.with_values(advisory={"alarm_wind": 25.0})) is not None
+    # nor the limits the look-ahead does not judge its runs by (the portal's, the storm's)
+    assert shipped_table(crane.with_values(safety={"corner_load_alarm": 0.9})) is not None
+    assert shipped_table(crane.with_values(safety={"brake_margin_warning": 2.0})) is not None
+
+
+def test_the_look_ahead_judges_by_its_listed_limits_alone():
+    """``holds`` reads no limit outside JUDGED_LIMITS, so leaving the others out of the key
+    is safe (a limit it reads but the key lacks would keep a stale table)."""
+    import ast
+    import inspect
+
+    from cranesense.advisory import lookahead
+
+    tree = ast.parse(inspect.getsource(lookahead.holds))
+    read = {
+        n.attr
+        for n in ast.walk(tree)
+        if isinstance(n, ast.Attribute) and isinstance(n.value, ast.Name) and n.value.id == "limits"
+    }
+    assert read == set(lookahead.JUDGED_LIMITS)

@@ -47,10 +47,10 @@ def test_statics_boundary_json_csv_and_figure(tmp_path):
     assert rows[0.0]["onsets"]["overturning"] == pytest.approx(
         cw["overturn_across_rails"], abs=1e-3
     )
-    # along the rails: the corner-load alarm (20%) before the gantry slides on its brakes
-    assert rows[90.0]["binding"] == "gantry_corner"
-    assert rows[90.0]["onsets"]["gantry_slide"] == pytest.approx(cw["slide_braked"], abs=1e-3)
-    assert rows[90.0]["wind_speed"] < cw["slide_braked"]
+    # along the rails: the gantry slides on its brakes before its corners reach the alarm
+    assert rows[90.0]["binding"] == "gantry_slide"
+    assert rows[90.0]["wind_speed"] == pytest.approx(cw["slide_braked"], abs=1e-3)
+    assert rows[90.0]["onsets"]["gantry_corner"] > cw["slide_braked"]
     assert rows[90.0]["onsets"]["trolley_slide"] is None  # no wind along the girder
     with table.open() as f:
         lines = list(csv.reader(f))

@@ -17,6 +17,8 @@ from tests.physics.helpers import still_scenario
 
 LIGHT = Path(__file__).parents[2] / "docs" / "cranes" / "light-portal.toml"
 HOISTED = 21500.0
+_LIMITS = load_crane().safety
+WARN, ALARM = _LIMITS.corner_load_warning, _LIMITS.corner_load_alarm
 
 
 def _columns(crane, change=None, margin=100.0, n=20, x=0.0):
@@ -38,10 +40,10 @@ def _fired(reasons):
 @pytest.mark.parametrize(
     ("change", "expected"),
     [
-        (-0.099, set()),
-        (-0.101, {("corner_load_warning", "A2", Verdict.WARNING)}),
-        (+0.199, {("corner_load_warning", "A2", Verdict.WARNING)}),
-        (+0.201, {("corner_load_alarm", "A2", Verdict.DANGER)}),
+        (-(WARN - 1e-3), set()),
+        (-(WARN + 1e-3), {("corner_load_warning", "A2", Verdict.WARNING)}),
+        (+(ALARM - 1e-3), {("corner_load_warning", "A2", Verdict.WARNING)}),
+        (+(ALARM + 1e-3), {("corner_load_alarm", "A2", Verdict.DANGER)}),
         (
             -1.0,
             {

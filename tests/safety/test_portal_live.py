@@ -28,7 +28,9 @@ def test_static_loads_are_safe_wherever_the_trolley_stands(crane):
 
 def test_thresholds_and_a_missing_corner(crane):
     loads = static_corner_loads(crane, 0.0, 21500.0)
-    j = judge_corners(crane, {**loads, "B2": loads["B2"] * 1.15}, 0.0, 21500.0)
+    lim = crane.safety
+    between = 1.0 + 0.5 * (lim.corner_load_warning + lim.corner_load_alarm)
+    j = judge_corners(crane, {**loads, "B2": loads["B2"] * between}, 0.0, 21500.0)
     assert j.criteria == ("corner_load_warning",) and j.verdict is Verdict.WARNING
     j = judge_corners(crane, {**loads, "A1": 0.0}, 0.0, 21500.0)
     assert {"corner_lift_off", "corner_load_alarm"} <= set(j.criteria)

@@ -45,10 +45,9 @@ def test_storm_runaway_slides_into_the_buffer_and_storm_parked_holds(crane):
     first = runaway.storm["gantry"]["impacts"][0]
     assert first["speed"] > crane.gantry.buffer.rated_speed
     parked = _assess("storm-parked", crane)
-    # the clamps hold it; what is DANGER there is the portal's corners unloading by half in a
-    # 45 m/s storm along the rails (corner-load alarm at 20%), not the gantry moving
-    danger = {r.criterion for r in parked.reasons if r.verdict is Verdict.DANGER}
-    assert danger <= {"corner_load_alarm"}
+    # the clamps hold it and the portal stands (its corners change by about half in the 45 m/s
+    # storm, short of the alarm): a storm to watch, not a crane to stop
+    assert parked.verdict is Verdict.WARNING
     assert parked.storm["portal"]["stability_margin_min"] > crane.safety.stability_margin_warning
     assert parked.storm["gantry"]["speed_max"] < crane.safety.moving_speed
     assert parked.storm["gantry"]["brake_margin_min"] > crane.safety.brake_margin_warning

@@ -155,6 +155,8 @@ def test_the_corner_onset_is_the_simulated_one_on_a_slow_ramp(
     from cranesense.spec import CORNERS
 
     c = crane if which == "preset" else load_crane(LIGHT)
+    # an alarm the ramp reaches before a carriage slides: the onset, not the limit, is tested
+    c = c.with_values(safety={"corner_load_warning": 0.1, "corner_load_alarm": 0.2})
     theta = math.radians(degrees)
     ramp = storm_ramp(carriage, top, 200.0, payload_mass=gate, output_rate=10.0,
                       wind={"direction": theta})  # fmt: skip

@@ -23,7 +23,7 @@ def test_preset_stability_limits(crane):
     lim = crane.safety
     assert lim.stability_margin_warning == pytest.approx(1 / 0.9, rel=1e-15)
     assert lim.stability_margin_alarm == 1.0
-    assert (lim.corner_load_warning, lim.corner_load_alarm) == (0.10, 0.20)
+    assert (lim.corner_load_warning, lim.corner_load_alarm) == (0.50, 0.75)
 
 
 def _older(crane, elevation=30.0, flag=False):

@@ -96,8 +96,13 @@ class LookAheadAdvice:
     speed: tuple[tuple[float, float], ...]
 
 
+JUDGED_LIMITS = ("wheel_load_warning", "lateral_offset_limit", "vertical_lift_tolerance")
+"""The ``[safety]`` limits :func:`holds` judges a run by (and so an advice table's key)."""
+
+
 def holds(run: RunResult, limits: SafetyLimits) -> bool:
-    """True when no safety criterion fires at any sample of the run."""
+    """True when no safety criterion fires at any sample of the run (the limits it reads are
+    :data:`JUDGED_LIMITS`)."""
     n0 = np.array([run.nominal_wheel_load[w] for w in WHEELS])
     loads = run.wheel_loads()
     lat, lift = run["lateral_offset"], run["vertical_lift"]

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cranesense.advisory.lookahead import Conditions, LookAhead
+from cranesense.advisory.lookahead import JUDGED_LIMITS, Conditions, LookAhead
 from cranesense.spec import CraneSpec
 
 WIND_SPEEDS = tuple(float(v) for v in range(0, 45, 5))
@@ -142,12 +142,13 @@ LOOKAHEAD_SETTINGS = (
 
 
 def table_key(crane: CraneSpec) -> str:
-    """SHA-256 of what a table's numbers depend on: the physics, the safety limits, the
-    look-ahead settings (``spec_hash`` alone leaves the limits out)."""
+    """SHA-256 of what a table's numbers depend on: the physics, the limits the look-ahead
+    judges its runs by (:data:`~cranesense.advisory.lookahead.JUDGED_LIMITS`) and the
+    look-ahead settings. Other limits (the portal's, the storm's) do not enter the table, so
+    changing them keeps it valid."""
     settings = {k: getattr(crane.advisory, k) for k in LOOKAHEAD_SETTINGS}
-    text = json.dumps(
-        [crane.spec_hash(), crane.safety.model_dump(mode="json"), settings], sort_keys=True
-    )
+    limits = {k: getattr(crane.safety, k) for k in JUDGED_LIMITS}
+    text = json.dumps([crane.spec_hash(), limits, settings], sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()
 
 

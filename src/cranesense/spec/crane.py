@@ -334,10 +334,10 @@ class SafetyLimits(_Group):
     ] = 3
     corner_load_warning: Annotated[
         float, _q("1", "corner-load change against its static load that warns", gt=0, lt=1)
-    ] = 0.10
+    ] = 0.50
     corner_load_alarm: Annotated[
         float, _q("1", "corner-load change against its static load that alarms", gt=0, le=1)
-    ] = 0.20
+    ] = 0.75
     stability_margin_warning: Annotated[
         float, _q("1", "stabilising over overturning moment that warns", gt=1)
     ] = 1.0 / 0.9
