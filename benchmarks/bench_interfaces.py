@@ -303,6 +303,14 @@ def run(
     }
     if client is not None:
         r["plant"] = {k: after["plant"][k] - before["plant"][k] for k in after["plant"]}
+        with urllib.request.urlopen(service.base + "/metrics", timeout=5) as m:
+            text = m.read().decode()
+        r["publishers"] = {
+            k: int(float(v))
+            for k, v in re.findall(
+                r"^cranesense_((?:opcua|sparkplug)_\w+)_total (\S+)$", text, re.M
+            )
+        }
     return r
 
 
@@ -436,7 +444,8 @@ def main() -> None:
             print(
                 f"  OPC UA: {r['plant']['opcua']:,} data-change notifications in the window to "
                 f"one client subscribed to {2 * args.cranes} variables; Sparkplug: "
-                f"{r['plant']['sparkplug']:,} messages to one subscriber"
+                f"{r['plant']['sparkplug']:,} messages to one subscriber; the publishers' "
+                f"counts over the run: {r['publishers']}"
             )
         finally:
             svc.stop()

@@ -34,7 +34,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
-import math
 import os
 import pickle
 import signal
@@ -77,15 +76,16 @@ START_TIMEOUT = 120.0
 
 def pack(v: dict) -> tuple:
     """The part of a service verdict the publishers read, as a tuple of plain values."""
-    ind = v.get("indicators") or {}
+    # on the service's loop for every crane each tick: list comprehensions, not generators
+    ind = (v.get("indicators") or {}).get
     adv = v.get("advice")
     return (
         v["verdict"],
         tuple(v.get("reasons") or ()),
         tuple(v.get("criteria") or ()),
         v.get("data_age"),
-        tuple(_plain(ind.get(k)) for k in INDICATORS),
-        None if adv is None else tuple(_plain(adv.get(k)) for k in ADVICE),
+        tuple([_plain(ind(k)) for k in INDICATORS]),
+        None if adv is None else tuple([_plain(adv.get(k)) for k in ADVICE]),
         v.get("issued", 0.0),
     )
 
@@ -105,10 +105,10 @@ def unpack(p: tuple) -> dict:
 
 
 def _plain(x):
-    if x is None or isinstance(x, bool):
+    if x is None or x.__class__ is bool:
         return x
     x = float(x)
-    return None if math.isnan(x) else x
+    return None if x != x else x  # NaN: no value
 
 
 class PublisherProcess:
