@@ -155,7 +155,7 @@ def test_storm_channels_and_criteria_keep_their_bits():
     assert ids == {"trolley_brake": 21, "gantry_brake": 22, "rail_clamps": 23}
     assert p.CHANNEL_BY_NAME["storm_pin"].id == 24
     assert max(c.id for c in p.CHANNELS) < 32  # the 32-bit mask still holds them
-    assert p.CRITERIA[8:] == (
+    assert p.CRITERIA[8:13] == (
         "runaway",
         "brake_margin",
         "buffer_impact",

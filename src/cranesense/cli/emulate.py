@@ -15,6 +15,7 @@ from cranesense.cli.simulate import resolve_crane
 from cranesense.fusion.plant import Plant, plant_channels
 from cranesense.spec import load_scenario
 from cranesense.stream.emulator import Emulator, Faults, state_channels
+from cranesense.stream.portal import portal_channels
 
 PLANT = "plant"
 """``cranesense emulate plant``: the fusion plant's sensors instead of a scenario."""
@@ -106,7 +107,8 @@ def emulate(
         with user_errors():
             sc = load_scenario(scenario)
             spec = resolve_crane(sc, crane, scenario)
-            channels = state_channels(sc, plant_channels(sc, spec))
+            # the corner load cells and girder-top anemometer where the crane has a portal
+            channels = portal_channels(spec, state_channels(sc, plant_channels(sc, spec)))
         emulator = Emulator(channels, rate, ids, key, faults, sc.seed)
         name = sc.name
     out = console()

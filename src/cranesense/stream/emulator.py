@@ -1,11 +1,12 @@
 """The sensor emulator: plays a run's channels as a real UDP stream, with faults.
 
 Channels are resampled to the emulator's rate from the run's time base, all of them in every
-datagram; :meth:`Emulator.from_plant` plays the fusion plant instead: each sensor at its own
-rate with its noise and faults, a datagram per reading instant carrying the channels read then
-and the PLC's ``move_number``. :func:`state_channels` adds a scenario's brake, clamp and pin
-states (``[trolley] brake``, ``[gantry] brake``, ``rail_clamps``, ``storm_pin``). Faults (all
-seeded): ``drop`` (fraction of datagrams lost), ``duplicate``, ``reorder`` (swap with the next),
+datagram (a channel with no finite value is left out: the portal's of a crane without one);
+:meth:`Emulator.from_plant` plays the fusion plant instead: each sensor at its own rate with its
+noise and faults, a datagram per reading instant carrying the channels read then and the PLC's
+``move_number``. :func:`state_channels` adds a scenario's brake, clamp and pin states
+(``[trolley] brake``, ``[gantry] brake``, ``rail_clamps``, ``storm_pin``). Faults (all seeded):
+``drop`` (fraction of datagrams lost), ``duplicate``, ``reorder`` (swap with the next),
 ``corrupt`` (flip one byte), ``nan`` (one channel NaN), ``stop-after`` (seconds, then silence).
 Times in s.
 """
@@ -110,7 +111,13 @@ class Emulator:
         t = np.asarray(channels["time"], dtype=float)
         n = int(np.floor(float(t[-1] - t[0]) * rate + 1e-9)) + 1
         times = np.arange(n) / rate
-        names = [c.name for c in proto.CHANNELS if c.name in channels]
+        # a channel with no finite value is one the crane lacks (the portal's of a crane
+        # without one): never sent, where NaN would reject every datagram
+        names = [
+            c.name
+            for c in proto.CHANNELS
+            if c.name in channels and np.isfinite(np.asarray(channels[c.name], dtype=float)).any()
+        ]
         values = np.column_stack(
             [np.interp(times + t[0], t, np.asarray(channels[c], dtype=float)) for c in names]
         )

@@ -74,6 +74,13 @@ CHANNELS: tuple[Channel, ...] = (
     Channel(22, "gantry_brake", "1", 0.0, 1.0),
     Channel(23, "rail_clamps", "1", 0.0, 1.0),
     Channel(24, "storm_pin", "1", 0.0, 1.0),
+    # the portal, where a crane has them: bogie load cells (or leg load pins) per corner and
+    # an anemometer on the girder top; a lifted corner's cell may read a little below zero
+    Channel(25, "gantry_load_A1", "N", -1.0e6, 1.0e8),
+    Channel(26, "gantry_load_A2", "N", -1.0e6, 1.0e8),
+    Channel(27, "gantry_load_B1", "N", -1.0e6, 1.0e8),
+    Channel(28, "gantry_load_B2", "N", -1.0e6, 1.0e8),
+    Channel(29, "girder_wind_speed", "m/s", -80.0, 120.0),
 )
 CHANNEL_BY_NAME = {c.name: c for c in CHANNELS}
 
@@ -101,6 +108,10 @@ CRITERIA: tuple[str, ...] = (
     "buffer_impact",
     "wind_limit",
     "model_disagrees",
+    "corner_load_warning",
+    "corner_load_alarm",
+    "corner_lift_off",
+    "stability_margin",
 )
 """Criteria that can fire, in bit order of the verdict's criteria mask."""
 
@@ -118,11 +129,19 @@ VERDICT_FIELDS: tuple[str, ...] = (
     "brake_margin_trolley",
     "brake_margin_gantry",
     "gust",
+    "gantry_load_A1",
+    "gantry_load_A2",
+    "gantry_load_B1",
+    "gantry_load_B2",
+    "stability_margin",
 )
 """Values of a verdict, in payload order. The brake margins are capped at
-:data:`MARGIN_CAP` (unbounded without wind); NaN where unknown."""
+:data:`MARGIN_CAP` (unbounded without wind); NaN where unknown (the portal's values for a
+crane that sends no corner loads nor girder wind)."""
 VERDICT_FIELDS_V1_0 = 10
 """Fields of the first version-1 verdicts (before the storm values): still decoded."""
+VERDICT_FIELDS_V1_1 = 13
+"""Fields of the version-1 verdicts with the storm values, before the portal's: still decoded."""
 MARGIN_CAP = 99.0
 """Largest brake margin a verdict datagram carries: an unbounded margin (no wind) reads so."""
 _CAPPED = frozenset({"brake_margin_trolley", "brake_margin_gantry"})
@@ -335,7 +354,7 @@ def _decode_verdict(
     payload: bytes, crane_id: int, seq: int, timestamp: float
 ) -> VerdictMessage | Rejected:
     n = (len(payload) - _VERDICT_HEAD.size) // 4
-    if n not in (len(VERDICT_FIELDS), VERDICT_FIELDS_V1_0) or len(payload) != (
+    if n not in (len(VERDICT_FIELDS), VERDICT_FIELDS_V1_1, VERDICT_FIELDS_V1_0) or len(payload) != (
         _VERDICT_HEAD.size + 4 * n
     ):
         return Rejected(Reason.BAD_LENGTH, f"verdict payload of {len(payload)} bytes")

@@ -47,6 +47,7 @@ from cranesense.safety.storm_batch import StormJudge, StormResult
 from cranesense.spec import WHEELS, CraneSpec
 from cranesense.store.database import EventRow, SampleRow, SQLiteStore, VerdictRow
 from cranesense.stream import protocol as proto
+from cranesense.stream.portal import PortalJudge, PortalResult
 from cranesense.stream.session import Session
 
 Address = tuple[str, int]
@@ -226,6 +227,7 @@ class CraneService:
         self.metrics = _Metrics()
         self._nominal = NominalLoads(crane)
         self.storm = StormJudge(crane, self.config.adhesion_factor)
+        self.portal = PortalJudge(crane)
         self._due: dict[int, float] = {}
         self._scheduled = False
         self._last_batch = -math.inf
@@ -516,9 +518,12 @@ class CraneService:
                 verdict = max(verdict, st.verdict, key=operator.attrgetter("severity"))
                 criteria = tuple(dict.fromkeys((*criteria, *st.criteria)))
                 reasons = [*reasons, *st.messages]
+            pt = self.portal.judge(held[i], masses[i])
+            if pt is not None:
+                verdict, criteria, reasons = _with_portal(pt, out, verdict, criteria, reasons)
             nominal, _, columns = nominals[i]
             self._emit(
-                cid, verdict, criteria, reasons, out, due[cid], nominal, columns, advised[i], st
+                cid, verdict, criteria, reasons, out, due[cid], nominal, columns, advised[i], st, pt
             )
 
     def _fusion_verdict(
@@ -577,6 +582,7 @@ class CraneService:
         nominal_columns: dict[str, float] | None = None,
         advised: tuple[dict | None, dict[str, float], tuple[str, ...]] | None = None,
         storm: StormResult | None = None,
+        portal: PortalResult | None = None,
     ) -> None:
         now = self.clock()
         wall = time.time()
@@ -601,6 +607,8 @@ class CraneService:
         }
         if storm is not None:
             session.verdict["storm"] = _storm_json(storm)
+        if portal is not None:
+            session.verdict["portal"] = portal.portal
         if session.fusion is not None:
             session.verdict["fusion"] = session.fusion
         for sink in self._sinks:
@@ -794,6 +802,21 @@ def _without_broken(values: dict[str, float], flags: Sequence[str]) -> dict[str,
     """The held values without the channels the fusion loop flags dead or stuck."""
     broken = {fl.split(":")[0] for fl in flags if fl.endswith(("dead", "stuck"))}
     return {k: v for k, v in values.items() if k not in broken} if broken else values
+
+
+def _with_portal(
+    pt: PortalResult,
+    out: dict[str, float],
+    verdict: Verdict,
+    criteria: tuple[str, ...],
+    reasons: list[str],
+) -> tuple[Verdict, tuple[str, ...], list[str]]:
+    """Fold a crane's portal judgement into its verdict; its values into ``out``."""
+    out.update(pt.indicators)
+    if not pt.criteria:
+        return verdict, criteria, reasons
+    verdict = max(verdict, pt.verdict, key=operator.attrgetter("severity"))
+    return verdict, tuple(dict.fromkeys((*criteria, *pt.criteria))), [*reasons, *pt.messages]
 
 
 def _storm_json(storm: StormResult) -> dict:

@@ -1,0 +1,232 @@
+"""The portal's criteria in the service: measured corner loads and the girder-top wind.
+
+Where a crane sends its portal's channels (:data:`CORNER_CHANNELS`, the bogie load cells or
+leg load pins per corner, and :data:`GIRDER_WIND`, an anemometer on the girder top), each
+model step judges, beside the trolley's criteria:
+
+* with all four corner loads: ``corner_load_warning`` / ``corner_load_alarm`` against the
+  static corner load for the trolley's position (``trolley_x``) and the hoisted load
+  (``payload_mass``), ``corner_lift_off`` and ``stability_margin`` from the measured loads
+  (:func:`cranesense.safety.portal_live.judge_corners`). Without ``trolley_x`` only the
+  lift-off is judged (against the static load with the trolley at mid-span: a lifted corner
+  reads about nothing wherever the trolley stands); the load change and the margin depend on
+  the trolley's position and are not judged on an invented one;
+* without the four loads but with the girder-top wind: ``stability_margin`` from the statics
+  (:func:`cranesense.safety.stability.stability_margin`) in that wind, taken back to the
+  scenario's reference height by the spec's height profile, across and along the rails by
+  ``wind_direction`` (the lower of the two; without a direction, the lowest over the four
+  directions). It needs ``trolley_x`` as well.
+
+A crane without a portal in its spec, or one that sends none of these channels, is not judged
+here. SI units: m, m/s, rad, kg, N.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from cranesense.safety import Verdict, storm
+from cranesense.safety import stability as st
+from cranesense.safety.portal_live import MARGIN_CAP, judge_corners
+from cranesense.spec import CORNERS, CraneSpec
+
+CORNER_CHANNELS: tuple[str, ...] = tuple(f"gantry_load_{c}" for c in CORNERS)
+"""The measured corner loads [N], named as the model's output channels."""
+GIRDER_WIND = "girder_wind_speed"
+"""The girder-top anemometer [m/s]."""
+PORTAL_COLUMNS: tuple[str, ...] = (*CORNER_CHANNELS, "stability_margin")
+"""The portal's values of a verdict (sent and stored)."""
+
+
+class PortalResult(NamedTuple):
+    """One crane's portal judgement at one model step.
+
+    ``indicators`` go into the verdict's values (datagram, store); ``portal`` is the
+    verdict's ``portal`` object for HTTP and the live page (docs/interfaces.md).
+    """
+
+    verdict: Verdict
+    criteria: tuple[str, ...]
+    messages: list[str]
+    indicators: dict[str, float]
+    portal: dict[str, Any]
+
+
+class _Statics(NamedTuple):
+    """The statics of one hoisted mass, linear in the trolley's position ``x`` [m]."""
+
+    base: tuple[float, ...]  # static corner loads with the trolley at mid-span [N]
+    slope: tuple[float, ...]  # their change per metre of trolley travel [N/m]
+    weight: float  # on the ground rails [N]
+    mx0: float  # sum(x N) of the trolley's loads at mid-span [N*m]
+    mx_per_x: float  # its change per metre [N]
+    my: float  # sum(y N) of the trolley's loads [N*m]
+
+
+SCREEN = 0.98
+"""Share of a limit at which a sample goes to the full judgement (the screen's formulas are
+the same statics rearranged: its rounding must never hide a criterion that fires)."""
+
+
+class PortalJudge:
+    """The portal criteria of every crane on the spec ``crane`` (no state between samples).
+
+    Each sample is screened with the statics cached per hoisted mass (a few products, as the
+    service judges every crane at every model step); one that comes near any limit is judged
+    by :func:`~cranesense.safety.portal_live.judge_corners`, which decides.
+    """
+
+    def __init__(self, crane: CraneSpec) -> None:
+        self.crane = crane
+        self.enabled = crane.gantry.has_portal
+        # the girder-top speed over the scenario's reference speed: the statics take the latter
+        self._girder_factor = (
+            st.speed_factor(crane, crane.gantry.rail_height) if self.enabled else 1.0
+        )
+        self._statics: dict[float, _Statics] = {}
+
+    def _of(self, hoisted_mass: float) -> _Statics:
+        s = self._statics.get(hoisted_mass)
+        if s is None:
+            at0 = st.static_corner_loads(self.crane, 0.0, hoisted_mass)
+            at1 = st.static_corner_loads(self.crane, 1.0, hoisted_mass)
+            mx0, my = st.trolley_moments(self.crane, 0.0, hoisted_mass)
+            mx1, _ = st.trolley_moments(self.crane, 1.0, hoisted_mass)
+            s = _Statics(
+                tuple(at0[c] for c in CORNERS),
+                tuple(at1[c] - at0[c] for c in CORNERS),
+                storm.gantry_weight(self.crane, hoisted_mass),
+                mx0,
+                mx1 - mx0,
+                my,
+            )
+            if len(self._statics) > 256:  # a payload channel that never repeats itself
+                self._statics.clear()
+            self._statics[hoisted_mass] = s
+        return s
+
+    def _screen_margin(self, s: _Statics, n: list[float], x: float) -> float:
+        """The measured stability margin (the definition of ``measured_stability_margin``)."""
+        ga = self.crane.gantry
+        a, b = ga.span / 2.0, ga.base / 2.0
+        mx = s.mx0 + s.mx_per_x * x
+        best = MARGIN_CAP
+        for stab, resist in (
+            (s.weight * a - mx, 2 * a * (n[0] + n[1])),  # about rail B
+            (s.weight * a + mx, 2 * a * (n[2] + n[3])),  # about rail A
+            (s.weight * b - s.my, 2 * b * (n[0] + n[2])),  # about end 2
+            (s.weight * b + s.my, 2 * b * (n[1] + n[3])),  # about end 1
+        ):
+            over = stab - resist
+            if over * MARGIN_CAP > stab:
+                best = min(best, stab / over)
+        return best
+
+    def judge(self, values: Mapping[str, float], hoisted_mass: float) -> PortalResult | None:
+        """The portal criteria on one crane's held values, or None where it sends none."""
+        if not self.enabled:
+            return None
+        loads = {c: values[n] for c, n in zip(CORNERS, CORNER_CHANNELS, strict=True) if n in values}
+        wind = values.get(GIRDER_WIND)
+        if not loads and wind is None:
+            return None
+        lim = self.crane.safety
+        x = values.get("trolley_x")
+        known_x = x is not None and math.isfinite(x)
+        trolley_x = float(x) if known_x else 0.0
+        s = self._of(hoisted_mass)
+        nominal = {c: b0 + trolley_x * k for c, b0, k in zip(CORNERS, s.base, s.slope, strict=True)}
+        change = {c: (n - nominal[c]) / nominal[c] for c, n in loads.items()}
+        lifted = [c for c, n in loads.items() if n <= lim.wheel_load_tolerance * nominal[c]]
+        margin = math.nan
+        if known_x and len(loads) == len(CORNERS):
+            margin = self._screen_margin(s, [loads[c] for c in CORNERS], trolley_x)
+        verdict, criteria, messages = Verdict.SAFE, [], []
+        near = (
+            any(n <= lim.wheel_load_tolerance * nominal[c] / SCREEN for c, n in loads.items())
+            or (
+                known_x and any(abs(v) >= SCREEN * lim.corner_load_warning for v in change.values())
+            )
+            or margin < lim.stability_margin_warning / SCREEN
+        )
+        if near:
+            j = judge_corners(self.crane, loads, trolley_x, hoisted_mass)
+            margin = j.stability_margin if known_x else math.nan
+            # without the trolley's position only the lift-off stands
+            criteria = [c for c in j.criteria if known_x or c == "corner_lift_off"]
+            messages = [m for m in j.messages if known_x or "lifted off" in m]
+            if criteria:
+                verdict = j.verdict if known_x else Verdict.DANGER
+        source = "corner_loads" if math.isfinite(margin) else None
+        if source is None and wind is not None and known_x:
+            margin = self.wind_margin(wind, values.get("wind_direction"), trolley_x, hoisted_mass)
+            source = "girder_wind"
+            fired = None
+            if margin <= lim.stability_margin_alarm:
+                fired = Verdict.DANGER
+            elif margin < lim.stability_margin_warning:
+                fired = Verdict.WARNING
+            if fired is not None:
+                criteria.append("stability_margin")
+                messages.append(f"stability margin {margin:.2f} in the girder-top wind")
+                if fired.severity > verdict.severity:
+                    verdict = fired
+        indicators = {n: float(values.get(n, math.nan)) for n in CORNER_CHANNELS}
+        indicators["stability_margin"] = float(margin)
+        portal: dict[str, Any] = {
+            "corner_loads": {c: float(v) for c, v in loads.items()},
+            "corner_load_change": change if known_x else {},
+            "lifted": lifted,
+            "stability_margin": float(margin),
+            "stability_margin_from": source,
+            "trolley_x": trolley_x if known_x else None,
+            "span": self.crane.gantry.span,
+        }
+        return PortalResult(verdict, tuple(dict.fromkeys(criteria)), messages, indicators, portal)
+
+    def wind_margin(
+        self,
+        girder_wind: float,
+        direction: float | None,
+        trolley_x: float,
+        hoisted_mass: float,
+    ) -> float:
+        """The statics' stability margin in the girder-top wind ``girder_wind`` [m/s] [-].
+
+        The wind blows towards ``direction`` [rad] from ``+x``; None: the worst direction.
+        Capped at :data:`~cranesense.safety.portal_live.MARGIN_CAP`.
+        """
+        v = abs(float(girder_wind)) / self._girder_factor
+        if direction is None or not math.isfinite(direction):
+            parts = [(v, d) for d in st.DIRECTIONS]
+        else:
+            vx, vy = v * math.cos(direction), v * math.sin(direction)
+            parts = [(abs(vx), "+x" if vx >= 0 else "-x"), (abs(vy), "+y" if vy >= 0 else "-y")]
+        margins = [
+            float(st.stability_margin(self.crane, speed, d, trolley_x, hoisted_mass))
+            for speed, d in parts
+        ]
+        return float(min(MARGIN_CAP, *margins))
+
+
+def portal_channels(crane: CraneSpec, channels: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """A run's channels with what a portal's sensors would read, for the emulator.
+
+    The corner loads are the run's ``gantry_load_*`` (the reduced model's); the girder-top
+    anemometer reads the run's ``wind_speed`` times the height profile's factor at the girder
+    (``gantry.rail_height``; 1 with the preset's ``height_profile = "none"``). A crane without
+    a portal gets no portal channels (the run's are NaN): the emulator sends none.
+    """
+    out = dict(channels)
+    if not crane.gantry.has_portal:
+        for name in CORNER_CHANNELS:
+            out.pop(name, None)
+        return out
+    if "wind_speed" in out:
+        factor = st.speed_factor(crane, crane.gantry.rail_height)
+        out[GIRDER_WIND] = np.asarray(out["wind_speed"], dtype=float) * factor
+    return out
