@@ -104,7 +104,9 @@ def test_a_light_portal_storm_is_danger_by_corner_lift_off(tmp_path, light, stor
     assert card["verdict"] == "DANGER" and "corner_lift_off" in card["criteria"]
     portal = card["portal"]
     assert set(portal["lifted"]) == {"A1", "A2"}
-    assert portal["span"] == light.gantry.span and portal["trolley_x"] == pytest.approx(0.0)
+    assert portal["span"] == light.gantry.span
+    # the trolley's last position sent (its brakes let it creep in the storm)
+    assert portal["trolley_x"] == pytest.approx(float(storm["trolley_x"][-1]), abs=1e-5)
     assert portal["stability_margin"] <= 1.0 and portal["stability_margin_from"] == "corner_loads"
     assert portal["corner_load_change"]["B1"] > light.safety.corner_load_alarm  # leeward: more
     assert set(portal["corner_loads"]) == {"A1", "A2", "B1", "B2"}

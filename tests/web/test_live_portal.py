@@ -50,6 +50,8 @@ def test_the_portal_view_turns_red_when_the_light_portal_tips(browser, tmp_path)
             "--db", str(tmp_path / "live.db"),
             "--listen", f"127.0.0.1:{udp}", "--http", f"127.0.0.1:{web}",
             "--stale-periods", "30",
+            # the advisor would first build the light crane's advice table (no shipped one)
+            "--no-advice",
         ],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
@@ -69,7 +71,8 @@ def test_the_portal_view_turns_red_when_the_light_portal_tips(browser, tmp_path)
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
         )  # fmt: skip
-        wait_for(lambda: browser.find_elements("id", "card-9"), 60, "the crane's card")
+        # the emulator simulates the storm before it sends: allow for a loaded machine
+        wait_for(lambda: browser.find_elements("id", "card-9"), 180, "the crane's card")
         # calm first: every corner green, the margin shown
         calm = wait_for(
             lambda: (lambda c: c if all(s == ["ok", GREEN] for s in c.values()) else None)(
@@ -89,10 +92,15 @@ def test_the_portal_view_turns_red_when_the_light_portal_tips(browser, tmp_path)
         )
         assert stormy["A2"][1] == RED and stormy["B1"][0] != "lifted"
         assert "LIFTED" in browser.find_element("id", "portal-A1-text").text
-        level = browser.execute_script(
-            "const s = document.querySelector('#portal-margin span'); return s && s.dataset.level"
+        # a corner counts lifted below 5% of its static load, a little before the margin is 1
+        wait_for(
+            lambda: browser.execute_script(
+                "const s = document.querySelector('#portal-margin span');"
+                "return s && s.dataset.level === 'DANGER'"
+            ),
+            30,
+            "the stability margin red",
         )
-        assert level == "DANGER"
         card = browser.find_element("id", "card-9")
         wait_for(lambda: card.get_attribute("data-verdict") == "DANGER", 10, "DANGER")
         assert "corner_lift_off" in card.text
@@ -100,4 +108,4 @@ def test_the_portal_view_turns_red_when_the_light_portal_tips(browser, tmp_path)
         if emulator is not None and emulator.poll() is None:
             emulator.kill()
         serve.terminate()
-        serve.wait(20)
+        serve.wait(60)

@@ -223,7 +223,7 @@ def portal_channels(crane: CraneSpec, channels: Mapping[str, np.ndarray]) -> dic
     """
     out = dict(channels)
     if not crane.gantry.has_portal:
-        for name in CORNER_CHANNELS:
+        for name in (*CORNER_CHANNELS, GIRDER_WIND):
             out.pop(name, None)
         return out
     if "wind_speed" in out:
