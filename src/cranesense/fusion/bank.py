@@ -240,7 +240,6 @@ class FusionBank:
         }
         self._where: dict[int, int] = {}
         self._crane: dict[int, _Crane] = {}
-        self._lock = threading.Lock()
 
         # -- constants of the channel filters (preprocess.Channel) --------------------------
         self._rate = rate = float(model.sample_rate_)
