@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import functools
 import gc
 import ipaddress
 import logging
@@ -25,6 +26,7 @@ from cranesense.store.database import StoreError
 from cranesense.store.open import Store, open_store
 from cranesense.stream import protocol as proto
 from cranesense.stream.service import VERDICT_COLUMNS, CraneService, ServiceConfig
+from cranesense.stream.workers import WorkerPool, default_workers
 from cranesense.web import live
 
 PHYSICS_MODEL = "gaps"
@@ -236,6 +238,14 @@ def serve(
             "--data-dir", help="Server certificate and key, Sparkplug bdSeq (made if missing)."
         ),
     ] = Path("cranesense-data"),
+    workers: Annotated[
+        int,
+        typer.Option(
+            "--workers",
+            help="Worker processes judging the cranes, each crane on one; 0: one per core, "
+            "leaving one for the store above two cores; 1 runs everything in this process.",
+        ),
+    ] = 1,
 ) -> None:
     """Receive sensor datagrams, judge every crane, publish and store the verdicts."""
     if not 0.0 < adhesion_factor <= 1.0:
@@ -290,6 +300,13 @@ def serve(
         fail("--mqtt-credentials, --mqtt-node and --mqtt-ca need --mqtt")
     if rate <= 0 or stale_periods <= 0:
         fail(f"--rate {rate} and --stale-periods {stale_periods} must be positive")
+    if workers < 0:
+        fail(f"--workers {workers}: must be 0 (one per core) or more")
+    n_workers = workers or default_workers()
+    if n_workers > 1 and sinks:
+        if workers:
+            fail("--opcua and --mqtt run with --workers 1 only (for now)")
+        n_workers = 1  # the publishers see every crane in one process
     with user_errors():
         spec = load_crane(crane)
         if history is not None and not fusion:
@@ -310,9 +327,84 @@ def serve(
     except StoreError as exc:
         fail(str(exc))
     try:
-        asyncio.run(_run(estimator, spec, store, config, advisor, sinks, tokens))
+        if n_workers > 1:
+            build = functools.partial(_build_worker, model, crane, rate, fusion, history, advice)
+            asyncio.run(
+                _run_workers(build, n_workers, estimator.version, spec, store, config, tokens)
+            )
+        else:
+            asyncio.run(_run(estimator, spec, store, config, advisor, sinks, tokens))
     finally:
         store.close()
+
+
+def _build_worker(
+    model: str,
+    crane: str | None,
+    rate: float,
+    fusion: bool,
+    history: Path | None,
+    advice: bool,
+) -> tuple[Estimator | FusionBank, CraneSpec, Advisor | None]:
+    """A worker's estimator, crane spec and advisor, made in the worker process (the parent
+    made them once already, so the arguments are known to be good)."""
+    spec = load_crane(crane)
+    estimator = load_fusion(model, spec, history) if fusion else load_estimator(model, spec, rate)
+    return estimator, spec, Advisor(spec) if advice else None
+
+
+async def _run_workers(
+    build,
+    n_workers: int,
+    version: int,
+    crane: CraneSpec,
+    store: Store,
+    config: ServiceConfig,
+    tokens: frozenset[bytes] | None,
+) -> None:
+    """``serve`` over ``n_workers`` worker processes (:mod:`cranesense.stream.workers`)."""
+    logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s: %(message)s")
+    pool = WorkerPool(build, store, config, n_workers, version, crane.safety.model_dump())
+    if tokens is not None:
+        from cranesense.interfaces.http_auth import protect
+
+        pool.add_routes(lambda app: protect(app, tokens))
+    pool.add_routes(lambda app: live.mount(app, pool.snapshot, store))
+    done = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, done.set)
+    try:
+        await pool.start()
+    except RuntimeError as exc:
+        await pool.stop()
+        fail(str(exc))
+    except OSError as exc:
+        await pool.stop()
+        fail(
+            f"cannot listen on {config.listen[0]}:{config.listen[1]} or "
+            f"{config.http[0] if config.http else ''}: {exc.strerror or exc}"
+        )
+    out = console()
+    host, port = pool.listen_address
+    scheme = "https" if config.http_ssl is not None else "http"
+    web = (
+        f", HTTP on {scheme}://{pool.http_address[0]}:{pool.http_address[1]}"
+        if pool.http_address
+        else ""
+    )
+    out.print(
+        f"cranesense serve: UDP on {host}:{port}{web}, model version {version}, "
+        f"{n_workers} workers; Ctrl-C stops",
+        markup=False,
+    )
+    await done.wait()
+    await pool.stop()
+    out.print(
+        f"stopped; {store.committed['samples']} samples and "
+        f"{store.committed['verdicts']} verdicts stored in {store.path}",
+        markup=False,
+    )
 
 
 def _tls(cert: Path | None, key: Path | None):

@@ -104,6 +104,9 @@ class ServiceConfig:
         crane spec (1 dry rail, the default; about 0.55 wet). Within (0, 1].
     http_ssl
         TLS context of the HTTP API (an ``ssl.SSLContext``), or None for plain HTTP.
+    http_path
+        A UNIX socket path for the HTTP API instead of ``http`` (a worker of
+        :mod:`cranesense.stream.workers` answers its parent there, in a private folder).
     """
 
     listen: Address = ("127.0.0.1", 47800)
@@ -117,6 +120,7 @@ class ServiceConfig:
     batch_interval: float = 0.004
     adhesion_factor: float = 1.0
     http_ssl: object | None = None
+    http_path: str | None = None
 
     def __post_init__(self) -> None:
         if not 0.0 < self.adhesion_factor <= 1.0:
@@ -270,7 +274,11 @@ class CraneService:
             self._out, _ = await loop.create_datagram_endpoint(
                 asyncio.DatagramProtocol, remote_addr=self.config.verdict_to
             )
-        if self.config.http is not None:
+        if self.config.http_path is not None:
+            self._http = web.AppRunner(self._app(), access_log=None, shutdown_timeout=2.0)
+            await self._http.setup()
+            await web.UnixSite(self._http, self.config.http_path).start()
+        elif self.config.http is not None:
             self._http = web.AppRunner(self._app(), access_log=None, shutdown_timeout=2.0)
             await self._http.setup()
             site = web.TCPSite(self._http, *self.config.http, ssl_context=self.config.http_ssl)

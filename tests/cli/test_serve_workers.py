@@ -1,0 +1,158 @@
+"""``cranesense serve --workers 2``: cranes spread over two worker processes behind one port,
+one store, one HTTP API; a worker killed with SIGKILL under load is restarted."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import socket
+import subprocess
+import time
+
+import pytest
+
+from cranesense.store.database import SQLiteStore
+from tests.cli.test_serve import CLI, free_port, get, wait_http
+
+STALE = 0.3  # --stale-periods 30 at 100 Hz [s]
+
+
+@pytest.fixture
+def pool(tmp_path):
+    udp, web = free_port(), free_port(socket.SOCK_STREAM)
+    db = tmp_path / "svc.db"
+    proc = subprocess.Popen(
+        [
+            *CLI,
+            "serve",
+            "--model",
+            "gaps",
+            "--db",
+            str(db),
+            "--listen",
+            f"127.0.0.1:{udp}",
+            "--http",
+            f"127.0.0.1:{web}",
+            "--stale-periods",
+            "30",
+            "--workers",
+            "2",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    base = f"http://127.0.0.1:{web}"
+    try:
+        wait_http(base + "/health", proc, timeout=120)
+        yield proc, udp, base, db
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
+
+
+def cranes(base: str) -> dict[int, dict]:
+    return {c["crane_id"]: c for c in json.loads(get(base + "/cranes"))}
+
+
+def committed(base: str) -> float:
+    text = get(base + "/metrics")
+    return float(re.search(r"^cranesense_samples_committed (\S+)$", text, re.M).group(1))
+
+
+def until(check, timeout: float, what: str):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        got = check()
+        if got:
+            return got
+        time.sleep(0.02)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def test_two_workers_judge_cranes_spread_over_both_one_api_one_store(pool):
+    proc, udp, base, db = pool
+    done = subprocess.run(
+        [*CLI, "emulate", "calm", "--speed", "20", "--cranes", "4", "--to", f"127.0.0.1:{udp}"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 0, done.stderr
+    until(lambda: committed(base) == 4004, 30, "every sample committed")
+    workers = json.loads(get(base + "/health"))["workers"]
+    assert [w["cranes"] for w in workers] == [[2, 4], [1, 3]]  # crane id modulo 2
+    assert len({w["pid"] for w in workers} | {proc.pid}) == 3
+    seen = cranes(base)
+    assert sorted(seen) == [1, 2, 3, 4]
+    with SQLiteStore(db) as store:  # the parent's writer has every crane's verdicts
+        for cid in seen:
+            assert store.verdicts(cid)[0]["verdict"] == "SAFE"
+    text = get(base + "/metrics")  # the workers' counters, added up
+    assert re.search(r"^cranesense_datagrams_accepted_total 4004\.0$", text, re.M)
+    assert re.search(r'^cranesense_verdicts_total\{verdict="SAFE"\} (\d+)', text, re.M)
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    assert "4004 samples" in out
+
+
+def test_kill_minus_9_of_a_worker_under_load_unknown_restarted_nothing_committed_lost(pool):
+    proc, udp, base, db = pool
+    load = subprocess.Popen(
+        [
+            *CLI,
+            "emulate",
+            "plant",
+            "--cranes",
+            "4",
+            "--duration",
+            "120",
+            "--to",
+            f"127.0.0.1:{udp}",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        judged = lambda cids: all(  # noqa: E731
+            cranes(base).get(c, {}).get("verdict", "UNKNOWN") != "UNKNOWN" for c in cids
+        )
+        until(lambda: judged([1, 2, 3, 4]), 90, "every crane judged")
+        victim = json.loads(get(base + "/health"))["workers"][0]
+        assert victim["cranes"] == [2, 4]
+        before = committed(base)
+        os.kill(victim["pid"], signal.SIGKILL)
+        killed = time.monotonic()
+        until(
+            lambda: all(cranes(base)[c]["verdict"] == "UNKNOWN" for c in (2, 4)),
+            STALE,
+            "the dead worker's cranes UNKNOWN within the stale bound",
+        )
+        assert time.monotonic() - killed < STALE
+        assert judged([1, 3])  # the other worker's cranes are still judged
+        restarted = until(
+            lambda: [
+                w
+                for w in json.loads(get(base + "/health"))["workers"]
+                if w["index"] == 0 and w["alive"] and w["restarts"] == 1
+            ],
+            90,
+            "the worker restarted",
+        )
+        assert restarted[0]["pid"] != victim["pid"]
+        until(lambda: judged([2, 4]), 30, "its cranes judged again")
+    finally:
+        load.kill()
+        load.wait(10)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    with SQLiteStore(db) as store:
+        assert store.count("samples") >= before
+        assert [e["detail"]["worker"] for e in store.events("worker_lost")] == [0]
+        reasons = [v for v in store.verdicts(2) if v["verdict"] == "UNKNOWN"]
+        assert any("worker 0 stopped" in str(v["reasons"]) for v in reasons)

@@ -1,0 +1,54 @@
+"""The parts of ``serve --workers`` that need no process: the worker count, the crane's worker,
+the worker's store, the sum of the workers' metrics."""
+
+from __future__ import annotations
+
+import multiprocessing
+
+from cranesense.store.database import EventRow, SampleRow
+from cranesense.stream import protocol as proto
+from cranesense.stream.workers import (
+    CRANE_ID,
+    RemoteStore,
+    _parse_metrics,
+    default_workers,
+    pick_worker,
+)
+
+
+def test_one_worker_per_core_leaving_one_for_the_store_above_two():
+    assert [default_workers(n) for n in (1, 2, 3, 4, 16)] == [1, 2, 2, 3, 15]
+
+
+def test_a_crane_always_goes_to_the_same_worker_read_from_the_header():
+    data = proto.encode_sample(proto.Sample(70_001, 5, 1.0, {"wind_speed": 3.0}))
+    cid = int.from_bytes(data[CRANE_ID], "little")
+    assert cid == 70_001
+    assert {pick_worker(cid, 3) for _ in range(5)} == {70_001 % 3}
+    assert sorted({pick_worker(c, 2) for c in range(1, 5)}) == [0, 1]
+
+
+def test_the_worker_store_hands_every_row_to_the_parent_before_returning():
+    receive, send = multiprocessing.Pipe(duplex=False)
+    store = RemoteStore(send)
+    rows = [SampleRow(1, k, k / 100, 0.0, {"wind_speed": 1.0}) for k in range(3)]
+    store.add_samples(rows)
+    store.add_event(EventRow(0.0, 1, "stale", {}))
+    store.close()  # a kill now: what was sent is still in the pipe for the parent
+    assert receive.recv() == ("samples", rows)
+    assert receive.recv()[0] == "events"
+    assert store.committed["samples"] == 3
+
+
+def test_metrics_are_read_per_series_without_creation_times():
+    text = (
+        "# TYPE cranesense_verdicts counter\n"
+        'cranesense_verdicts_total{verdict="SAFE"} 7.0\n'
+        'cranesense_verdicts_created{verdict="SAFE"} 1.7e9\n'
+        "cranesense_sessions 2.0\n"
+    )
+    got = _parse_metrics(text)
+    assert got == {
+        ("cranesense_verdicts_total", (("verdict", "SAFE"),)): 7.0,
+        ("cranesense_sessions", ()): 2.0,
+    }
