@@ -1,8 +1,9 @@
 """The portal criteria on one sample of measured corner loads, for the real-time service.
 
 Where a crane has load cells at its bogies (or leg load pins) it sends the four corner loads
-``corner_load_A1`` .. ``corner_load_B2`` [N]; with the trolley's position and the hoisted
-mass they give the same criteria as :mod:`cranesense.safety.portal_criteria` over a run:
+(the sample channels ``gantry_load_A1`` .. ``gantry_load_B2`` [N], named as the model's
+outputs); with the trolley's position and the hoisted mass they give the same criteria as
+:mod:`cranesense.safety.portal_criteria` over a run:
 ``corner_load_warning`` / ``corner_load_alarm`` against the static corner load for that trolley
 position and load, ``corner_lift_off`` (a corner carrying at most ``corner_lift_tolerance`` of
 its static load: the cells' accuracy, ``wheel_load_tolerance``), and ``stability_margin`` from
@@ -21,9 +22,6 @@ from cranesense.safety import stability as st
 from cranesense.safety import storm
 from cranesense.safety.verdict import Verdict, worst
 from cranesense.spec import CORNERS, CraneSpec
-
-CORNER_CHANNELS: tuple[str, ...] = tuple(f"corner_load_{c}" for c in CORNERS)
-"""Measured corner loads [N], where a crane has them (no protocol channel yet)."""
 
 MARGIN_CAP = 100.0
 """Largest stability margin reported (nothing overturning), as the model's channel."""
