@@ -23,7 +23,7 @@ from cranesense.fusion.gap_estimator import RailGapEstimator
 from cranesense.interfaces import VerdictSink
 from cranesense.spec import CraneSpec, load_crane
 from cranesense.store.database import StoreError
-from cranesense.store.open import Store, open_store
+from cranesense.store.process import StoreProcess
 from cranesense.stream import protocol as proto
 from cranesense.stream.service import VERDICT_COLUMNS, CraneService, ServiceConfig
 from cranesense.stream.workers import WorkerPool, default_workers
@@ -70,7 +70,7 @@ def load_fusion(model: str, crane: CraneSpec, history_dir: Path | None):
 class StoreCollector:
     """``/metrics`` of the store: rows spooled, rows dropped (spool full), connected."""
 
-    def __init__(self, store: Store) -> None:
+    def __init__(self, store: StoreProcess) -> None:
         self.store = store
 
     def collect(self):
@@ -317,7 +317,7 @@ def serve(
         )
         advisor = Advisor(spec) if advice else None
     try:
-        store = open_store(
+        store = StoreProcess(
             db,
             [c.name for c in proto.CHANNELS],
             list(VERDICT_COLUMNS),
@@ -359,7 +359,7 @@ async def _run_workers(
     n_workers: int,
     version: int,
     crane: CraneSpec,
-    store: Store,
+    store: StoreProcess,
     config: ServiceConfig,
     tokens: frozenset[bytes] | None,
 ) -> None:
@@ -501,7 +501,7 @@ def _sparkplug(url, credentials, group, node, ca, buffer, data_dir, rate) -> Ver
 async def _run(
     estimator: Estimator | FusionBank,
     crane: CraneSpec,
-    store: Store,
+    store: StoreProcess,
     config: ServiceConfig,
     advisor: Advisor | None,
     sinks: list[VerdictSink] = (),
