@@ -92,32 +92,45 @@ class _Wind:
         self._rows = np.empty((capacity, 4))
         self._start = 0
         self._end = 0
+        # appended rows wait in a list until the statistics read them (once per refresh):
+        # one row into a numpy array costs microseconds, at every crane's model step
+        self._new: list[tuple[float, float, float, float]] = []
         self.newest_time = -math.inf
         """Time of the newest sample [s] (-inf before the first)."""
 
     def __len__(self) -> int:
-        return self._end - self._start
+        return self._end - self._start + len(self._new)
 
     def append(self, t: float, speed: float, direction: float) -> None:
-        if self._end == self._rows.shape[0]:
-            live = self._rows[self._start : self._end]
-            if len(live) > self._rows.shape[0] // 2:
-                grown = np.empty((2 * self._rows.shape[0], 4))
-                grown[: len(live)] = live
-                self._rows = grown
-            else:
-                self._rows[: len(live)] = live.copy()
-            self._start, self._end = 0, len(live)
-        self._rows[self._end] = (t, speed, math.cos(direction), math.sin(direction))
-        self._end += 1
+        self._new.append((t, speed, math.cos(direction), math.sin(direction)))
         self.newest_time = t
 
+    def _settle(self) -> None:
+        new = self._new
+        if not new:
+            return
+        k = len(new)
+        if self._end + k > self._rows.shape[0]:
+            live = self._rows[self._start : self._end]
+            size = self._rows.shape[0]
+            while len(live) + k > size // 2:
+                size *= 2
+            grown = np.empty((size, 4)) if size != self._rows.shape[0] else self._rows
+            grown[: len(live)] = live.copy()
+            self._rows = grown
+            self._start, self._end = 0, len(live)
+        self._rows[self._end : self._end + k] = new
+        self._end += k
+        self._new = []
+
     def drop_before(self, t: float) -> None:
+        self._settle()
         live = self._rows[self._start : self._end, 0]
         self._start += int(np.searchsorted(live, t, side="left"))
 
     def view(self) -> np.ndarray:
         """``(n, 4)`` rows of time, speed, cos and sin of the direction, oldest first."""
+        self._settle()
         return self._rows[self._start : self._end]
 
 

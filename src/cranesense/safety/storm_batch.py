@@ -193,10 +193,13 @@ _C_CLAMPS, _C_PIN = _COL["rail_clamps"], _COL["storm_pin"]
 _C_TT, _C_GT, _C_HS = _WORKING
 
 
+_NANS = (math.nan,) * len(CHANNELS)
+
+
 def channel_matrix(values: Sequence[Mapping[str, float]]) -> np.ndarray:
     """The held channels of each crane as one ``(n, len(CHANNELS))`` array, NaN where not sent."""
-    nan = math.nan
-    return np.array([[v.get(k, nan) for k in CHANNELS] for v in values], dtype=float).reshape(
+    # map() over the bound get runs in C: this is judged for every crane at every model step
+    return np.array([list(map(v.get, CHANNELS, _NANS)) for v in values], dtype=float).reshape(
         len(values), len(CHANNELS)
     )
 
@@ -415,6 +418,7 @@ def assess_storm_batch(
     )
     flag_list = flags.tolist()
     margin_t, margin_g = margin[:, _T].tolist(), margin[:, _G].tolist()
+    gust_list, limit_list = gust.tolist(), limits.tolist()
     speed, position, gaps = x[:, _SPEED], x[:, _POSITION], x[:, _GAPS]
     out: list[StormResult] = []
     for i in range(n):
@@ -425,8 +429,8 @@ def assess_storm_batch(
         if f & _KNOWN_G:
             shown["brake_margin_gantry"] = margin_g[i]
         if f & _GUST_KNOWN:
-            shown["gust"] = float(gust[i])
-            shown["gust_pre_alarm"], shown["gust_alarm"] = map(float, limits[i])
+            shown["gust"] = gust_list[i]
+            shown["gust_pre_alarm"], shown["gust_alarm"] = limit_list[i]
         if not f & _FIRED:  # most rows of a batch fire nothing: no messages to write
             out.append(StormResult(Verdict.SAFE, (), [], shown))
             continue

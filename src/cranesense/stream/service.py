@@ -70,6 +70,8 @@ STORM_COLUMNS: tuple[str, ...] = ("gust_pre_alarm", "gust_alarm")
 VERDICT_COLUMNS: tuple[str, ...] = (*proto.VERDICT_FIELDS, *STORM_COLUMNS, *NOMINAL_COLUMNS)
 """Value columns of a stored verdict: its indicators, the data age, the storm values and the
 nominal loads (a brake margin without wind is stored as infinity)."""
+_SEVERITY = {v: v.severity for v in Verdict}
+"""A verdict's rank by plain lookup (the property costs a call at every crane's step)."""
 DRAIN = 128
 """Datagrams read per wake-up before a batch is judged: bounds the wait of the first one."""
 
@@ -535,7 +537,7 @@ class CraneService:
             st = storms[i]
             out.update(st.indicators)
             if st.criteria:
-                verdict = max(verdict, st.verdict, key=operator.attrgetter("severity"))
+                verdict = max(verdict, st.verdict, key=_SEVERITY.__getitem__)
                 criteria = tuple(dict.fromkeys((*criteria, *st.criteria)))
                 reasons = [*reasons, *st.messages]
             pt = self.portal.judge(held[i], masses[i])
@@ -625,8 +627,8 @@ class CraneService:
             "issued": wall,
             "advice": advice,
         }
-        if storm is not None:
-            session.verdict["storm"] = _storm_json(storm)
+        if storm is not None:  # made JSON when read (_current), not at every step
+            session.verdict["storm"] = storm
         if portal is not None:
             session.verdict["portal"] = portal.portal
         if session.fusion is not None:
@@ -767,6 +769,8 @@ class CraneService:
             }
         )
         v["data_age"] = session.age(self.clock())
+        if isinstance(v.get("storm"), StormResult):
+            v["storm"] = _storm_json(v["storm"])
         return v
 
     def latency_quantiles(self) -> dict[str, float | None]:
@@ -835,7 +839,7 @@ def _with_portal(
     out.update(pt.indicators)
     if not pt.criteria:
         return verdict, criteria, reasons
-    verdict = max(verdict, pt.verdict, key=operator.attrgetter("severity"))
+    verdict = max(verdict, pt.verdict, key=_SEVERITY.__getitem__)
     return verdict, tuple(dict.fromkeys((*criteria, *pt.criteria))), [*reasons, *pt.messages]
 
 
