@@ -36,3 +36,27 @@ def tiny_model(tmp_path_factory):
     return SurrogateRegressor(
         lstm_size=8, gru_size=4, batch_size=4, chunk_length=50, n_threads=1, max_iter=4, seed=1
     ).fit(data)
+
+
+@pytest.fixture
+def cli_error(capsys):
+    """Run the console script's command line in this process and return its one error line.
+
+    Asserts the usage-error exit code (2) and that stderr holds exactly one ``error:`` line
+    (the real process's behaviour is held by ``tests/cli/test_errors.py``; in-process the
+    command line costs no interpreter start-up and torch import per case).
+    """
+    from cranesense.cli.main import app
+
+    def run(args: list[str]) -> str:
+        capsys.readouterr()
+        with pytest.raises(SystemExit) as exit_:
+            app(args, prog_name="cranesense")
+        err = capsys.readouterr().err
+        assert exit_.value.code == 2, (args, err)
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("error:"), (args, err)
+        assert "Traceback" not in err
+        return lines[0]
+
+    return run

@@ -148,7 +148,7 @@ def test_kill_minus_9_under_load_keeps_every_committed_sample(service):
         assert store.count("samples") >= committed
 
 
-def test_bad_addresses_and_keys_are_one_line_errors(tmp_path):
+def test_bad_addresses_and_keys_are_one_line_errors(tmp_path, cli_error):
     short_key = tmp_path / "k"
     short_key.write_bytes(b"short")
     for args in (
@@ -165,8 +165,7 @@ def test_bad_addresses_and_keys_are_one_line_errors(tmp_path):
         ["emulate", "plant", "--to", "127.0.0.1:1", "--plant-fault", "settlement=XX:0.005"],
         ["emulate", "plant", "--to", "127.0.0.1:1", "--model-rate", "30"],
     ):
-        r = subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=60)
-        assert r.returncode == 2, (args, r.stderr)
-        lines = r.stderr.strip().splitlines()
-        assert len(lines) == 1 and lines[0].startswith("error:"), r.stderr
-        assert "Traceback" not in r.stderr
+        line = cli_error(args)
+        # it names what was wrong: the option, or the value given (or a part of it)
+        given = [p for a in args[1:] if a != "--to" for p in a.split("=")[0].split(":")[:1]]
+        assert any(g in line for g in given if g not in ("127.0.0.1",)), (args, line)

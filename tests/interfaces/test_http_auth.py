@@ -121,7 +121,7 @@ def test_users_file_holds_salted_hashes_only(tmp_path):
         Users.load(f)
 
 
-def test_interface_options_are_one_line_errors(tmp_path):
+def test_interface_options_are_one_line_errors(tmp_path, cli_error):
     users, trust = tmp_path / "users", tmp_path / "trust"
     add_user(users, "op", "pw")
     trust.mkdir()
@@ -137,7 +137,5 @@ def test_interface_options_are_one_line_errors(tmp_path):
         ["--mqtt", "mqtt://127.0.0.1:1883", "--mqtt-credentials", str(tmp_path / "creds")],
         ["--mqtt", "mqtt://127.0.0.1:1883", "--mqtt-node", "a/b"],
     ):
-        r = subprocess.run([*CLI, *base, *args], capture_output=True, text=True, timeout=60)
-        assert r.returncode == 2, (args, r.stderr)
-        lines = r.stderr.strip().splitlines()
-        assert len(lines) == 1 and lines[0].startswith("error:"), (args, r.stderr)
+        line = cli_error([*base, *args])
+        assert args[0] in line or args[-2] in line, (args, line)
