@@ -20,7 +20,7 @@ import time
 from collections import Counter
 
 from cranesense.stream import protocol as proto
-from cranesense.stream.service import _grow_receive_buffer
+from cranesense.stream.sockets import grow_receive_buffer as _grow_receive_buffer
 from cranesense.stream.workers import CRANE_ID, pick_worker
 
 

@@ -16,12 +16,8 @@ from cranesense.spec import load_scenario
 from cranesense.store.database import SQLiteStore
 from cranesense.stream import protocol as proto
 from cranesense.stream.emulator import Emulator, Faults
-from cranesense.stream.service import (
-    VERDICT_COLUMNS,
-    CraneService,
-    ServiceConfig,
-    _grow_receive_buffer,
-)
+from cranesense.stream.service import VERDICT_COLUMNS, CraneService, ServiceConfig
+from cranesense.stream.sockets import grow_receive_buffer
 
 LOOPBACK = "127.0.0.1"
 FAST = 20.0  # times real time
@@ -43,7 +39,7 @@ class Collector(asyncio.DatagramProtocol):
         self.messages: list[proto.Message] = []
 
     def connection_made(self, transport) -> None:
-        _grow_receive_buffer(transport.get_extra_info("socket"), 8 << 20)
+        grow_receive_buffer(transport.get_extra_info("socket"), 8 << 20)
 
     def datagram_received(self, data: bytes, addr) -> None:
         msg = proto.decode(data)

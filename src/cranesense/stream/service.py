@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import asyncio
 import bisect
-import contextlib
 import itertools
 import math
 import operator
@@ -49,6 +48,8 @@ from cranesense.store.database import EventRow, SampleRow, SQLiteStore, VerdictR
 from cranesense.stream import protocol as proto
 from cranesense.stream.portal import PortalJudge, PortalResult
 from cranesense.stream.session import Session
+from cranesense.stream.sockets import bind_udp
+from cranesense.stream.sockets import dumps as _dumps
 
 Address = tuple[str, int]
 ADVICE_VALUES: tuple[str, ...] = ("max_trolley_torque", "max_gantry_torque", "max_speed")
@@ -261,17 +262,7 @@ class CraneService:
         if self.fusing:
             # the shared retraining worker spawns now, not on the verdict path at a drift
             self.estimator.start()
-        host, port = self.config.listen
-        family = socket.AF_INET6 if ":" in host else socket.AF_INET
-        sock = socket.socket(family, socket.SOCK_DGRAM)
-        try:
-            sock.setblocking(False)
-            sock.bind((host, port))
-        except OSError:
-            sock.close()
-            raise
-        _grow_receive_buffer(sock, self.config.receive_buffer)
-        self._sock = sock
+        sock = self._sock = bind_udp(self.config.listen, self.config.receive_buffer)
         self.listen_address = sock.getsockname()[:2]
         loop.add_reader(sock.fileno(), self._drain)
         if self.config.verdict_to is not None:
@@ -872,30 +863,3 @@ def _advice_flags(advice: dict | None) -> tuple[str, ...]:
     if alarm == "alarm":
         flags.append("wind_alarm")
     return tuple(flags)
-
-
-def _grow_receive_buffer(sock: socket.socket | None, size: int) -> None:
-    """Ask for a large receive buffer (beyond the system cap where permitted)."""
-    if sock is None:
-        return
-    force = getattr(socket, "SO_RCVBUFFORCE", None)
-    try:
-        sock.setsockopt(socket.SOL_SOCKET, force if force is not None else socket.SO_RCVBUF, size)
-    except (OSError, PermissionError):
-        with contextlib.suppress(OSError):
-            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, size)
-
-
-def _dumps(obj: object) -> str:
-    import json
-
-    def clean(o: object) -> object:
-        if isinstance(o, float) and not math.isfinite(o):
-            return None
-        if isinstance(o, dict):
-            return {k: clean(v) for k, v in o.items()}
-        if isinstance(o, list | tuple):
-            return [clean(v) for v in o]
-        return o
-
-    return json.dumps(clean(obj))

@@ -47,13 +47,9 @@ from prometheus_client.parser import text_string_to_metric_families
 from cranesense.safety import Verdict
 from cranesense.store.database import EventRow, VerdictRow
 from cranesense.stream import protocol as proto
-from cranesense.stream.service import (
-    DRAIN,
-    CraneService,
-    ServiceConfig,
-    _dumps,
-    _grow_receive_buffer,
-)
+from cranesense.stream.service import DRAIN, CraneService, ServiceConfig
+from cranesense.stream.sockets import bind_udp
+from cranesense.stream.sockets import dumps as _dumps
 
 CRANE_ID = slice(8, 12)
 """Where a datagram's crane id lies (``<u4`` after magic, version, type and flags)."""
@@ -240,17 +236,7 @@ class WorkerPool:
         self._loop = asyncio.get_running_loop()
         self._started = time.monotonic()
         self._dir = tempfile.mkdtemp(prefix="cranesense-workers-")  # mode 0700
-        host, port = self.config.listen
-        family = socket.AF_INET6 if ":" in host else socket.AF_INET
-        sock = socket.socket(family, socket.SOCK_DGRAM)
-        try:
-            sock.setblocking(False)
-            sock.bind((host, port))
-        except OSError:
-            sock.close()
-            raise
-        _grow_receive_buffer(sock, self.config.receive_buffer)
-        self._sock = sock
+        sock = self._sock = bind_udp(self.config.listen, self.config.receive_buffer)
         self.listen_address = sock.getsockname()[:2]
         out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         out.setblocking(False)
