@@ -6,78 +6,19 @@ import json
 import os
 import re
 import signal
-import socket
 import subprocess
-import sys
 import time
-import urllib.request
 
 import pytest
 
 from cranesense.store.database import SQLiteStore
-
-CLI = [sys.executable, "-m", "cranesense.cli.main"]
-
-
-def free_port(kind: int = socket.SOCK_DGRAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def get(url: str) -> str:
-    with urllib.request.urlopen(url, timeout=5) as r:
-        return r.read().decode()
-
-
-def metric(text: str, name: str) -> float:
-    return float(re.search(rf"^{name} (\S+)$", text, re.M).group(1))
-
-
-def wait_http(url: str, proc: subprocess.Popen, timeout: float = 60.0) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            raise AssertionError(f"service exited: {proc.stderr.read()}")
-        try:
-            get(url)
-            return
-        except OSError:
-            time.sleep(0.2)
-    raise AssertionError("service did not come up")
+from tests.service_process import CLI, free_port, get, metric, running_service, wait_http  # noqa: F401 (imported from here)
 
 
 @pytest.fixture
 def service(tmp_path):
-    udp, web = free_port(), free_port(socket.SOCK_STREAM)
-    db = tmp_path / "svc.db"
-    proc = subprocess.Popen(
-        [
-            *CLI,
-            "serve",
-            "--model",
-            "gaps",
-            "--db",
-            str(db),
-            "--listen",
-            f"127.0.0.1:{udp}",
-            "--http",
-            f"127.0.0.1:{web}",
-            "--stale-periods",
-            "30",
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    base = f"http://127.0.0.1:{web}"
-    try:
-        wait_http(base + "/health", proc)
-        yield proc, udp, base, db
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(10)
+    with running_service(tmp_path) as running:
+        yield running
 
 
 def emulate(udp: int, *args: str) -> subprocess.CompletedProcess:

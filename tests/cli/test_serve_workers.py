@@ -7,51 +7,21 @@ import json
 import os
 import re
 import signal
-import socket
 import subprocess
 import time
 
 import pytest
 
 from cranesense.store.database import SQLiteStore
-from tests.cli.test_serve import CLI, free_port, get, wait_http
+from tests.service_process import CLI, get, running_service
 
 STALE = 0.3  # --stale-periods 30 at 100 Hz [s]
 
 
 @pytest.fixture
 def pool(tmp_path):
-    udp, web = free_port(), free_port(socket.SOCK_STREAM)
-    db = tmp_path / "svc.db"
-    proc = subprocess.Popen(
-        [
-            *CLI,
-            "serve",
-            "--model",
-            "gaps",
-            "--db",
-            str(db),
-            "--listen",
-            f"127.0.0.1:{udp}",
-            "--http",
-            f"127.0.0.1:{web}",
-            "--stale-periods",
-            "30",
-            "--workers",
-            "2",
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    base = f"http://127.0.0.1:{web}"
-    try:
-        wait_http(base + "/health", proc, timeout=120)
-        yield proc, udp, base, db
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(10)
+    with running_service(tmp_path, "--workers", "2", timeout=120) as running:
+        yield running
 
 
 def cranes(base: str) -> dict[int, dict]:

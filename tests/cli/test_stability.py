@@ -3,15 +3,15 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
 
 from cranesense.cli.main import app
+from tests.service_process import LIGHT_PORTAL, light_storm_across
 
 runner = CliRunner()
-LIGHT = Path(__file__).parents[2] / "docs" / "cranes" / "light-portal.toml"
+LIGHT = LIGHT_PORTAL
 CRITICAL = (
     "overturn_across_rails",
     "overturn_along_rails",
@@ -65,20 +65,7 @@ def test_bad_input_fails_with_one_line(args, message):
     assert message in result.stderr and result.stderr.count("\n") == 1
 
 
-STORM = """name = "light-storm"
-duration = 120.0
-output_rate = 10.0
-[payload]
-mass = 0.0
-rope_length = 12.0
-[trolley]
-brake = true
-[gantry]
-brake = true
-[wind]
-mean_speed = [[0.0, 0.0], [120.0, 30.0]]
-direction = 0.0
-"""
+STORM = light_storm_across(duration=120.0, peak=30.0, output_rate=10.0)
 
 
 def test_assess_judges_the_light_cranes_storm_danger_by_corner_lift_off(tmp_path):

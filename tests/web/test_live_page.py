@@ -6,45 +6,19 @@ import os
 import re
 import shutil
 import subprocess
-import time
 
-from tests.cli.test_serve import CLI, free_port, wait_http
+from tests.service_process import emulating, running_service
 from tests.web.chromium import needs_browser, wait_for
 
 pytestmark = needs_browser
 
 
 def test_storm_gust_shows_danger_then_unknown(browser, tmp_path):
-    udp, web = free_port(), free_port(__import__("socket").SOCK_STREAM)
-    serve = subprocess.Popen(
-        [
-            *CLI,
-            "serve",
-            "--model",
-            "gaps",
-            "--db",
-            str(tmp_path / "live.db"),
-            "--listen",
-            f"127.0.0.1:{udp}",
-            "--http",
-            f"127.0.0.1:{web}",
-            "--stale-periods",
-            "30",
-        ],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    emulator = None
-    try:
-        base = f"http://127.0.0.1:{web}"
-        wait_http(base + "/health", serve)
+    with (
+        running_service(tmp_path, stdout=subprocess.DEVNULL) as (_, udp, base, _),
+        emulating(udp, "storm-gust", "--crane-id", "7") as emulator,
+    ):
         browser.get(base + "/")
-        emulator = subprocess.Popen(
-            [*CLI, "emulate", "storm-gust", "--to", f"127.0.0.1:{udp}", "--crane-id", "7"],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
         card = wait_for(lambda: browser.find_elements("id", "card-7"), 60, "the crane's card")[0]
         wait_for(lambda: card.get_attribute("data-verdict") == "DANGER", 30, "DANGER")
         wait_for(lambda: "lifted off" in card.text, 30, "the lift-off reason")
@@ -69,44 +43,14 @@ def test_storm_gust_shows_danger_then_unknown(browser, tmp_path):
             "rgba(138, 143, 152, 1)",
             "rgb(138, 143, 152)",
         )  # grey, not the last state
-    finally:
-        if emulator is not None and emulator.poll() is None:
-            emulator.kill()
-        serve.terminate()
-        serve.wait(20)
 
 
 def test_paper_hazard_shows_a_runaway_card(browser, tmp_path):
-    udp, web = free_port(), free_port(__import__("socket").SOCK_STREAM)
-    serve = subprocess.Popen(
-        [
-            *CLI,
-            "serve",
-            "--model",
-            "gaps",
-            "--db",
-            str(tmp_path / "live.db"),
-            "--listen",
-            f"127.0.0.1:{udp}",
-            "--http",
-            f"127.0.0.1:{web}",
-            "--stale-periods",
-            "30",
-        ],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    emulator = None
-    try:
-        base = f"http://127.0.0.1:{web}"
-        wait_http(base + "/health", serve)
+    with (
+        running_service(tmp_path, stdout=subprocess.DEVNULL) as (_, udp, base, _),
+        emulating(udp, "paper-hazard", "--crane-id", "8"),
+    ):
         browser.get(base + "/")
-        emulator = subprocess.Popen(
-            [*CLI, "emulate", "paper-hazard", "--to", f"127.0.0.1:{udp}", "--crane-id", "8"],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
         wait_for(lambda: browser.find_elements("id", "card-8"), 60, "the crane's card")
         # read the card in one script: it is redrawn ten times a second
         carriage, text, verdict, storm = wait_for(
@@ -121,36 +65,17 @@ def test_paper_hazard_shows_a_runaway_card(browser, tmp_path):
         assert carriage == "trolley" and verdict == "DANGER"
         assert re.search(r"RUNAWAY: trolley\s+at \+\d\.\d\d m/s", text), text
         assert "brake margin: trolley" in storm and "gust" in storm and "vs limit" in storm
-    finally:
-        if emulator is not None and emulator.poll() is None:
-            emulator.kill()
-        serve.terminate()
-        serve.wait(20)
 
 
 def test_token_form_refuses_a_wrong_token_and_the_right_one_shows_live_data(browser, tmp_path):
     token = "right-token-for-the-page-0123456789"
     (tmp_path / "tokens").write_text(token + "\n")
-    udp, web = free_port(), free_port(__import__("socket").SOCK_STREAM)
-    serve = subprocess.Popen(
-        [
-            *CLI, "serve", "--model", "gaps", "--db", str(tmp_path / "live.db"),
-            "--listen", f"127.0.0.1:{udp}", "--http", f"127.0.0.1:{web}",
-            "--stale-periods", "30", "--http-tokens", str(tmp_path / "tokens"),
-        ],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-    )  # fmt: skip
-    emulator = None
-    try:
-        base = f"http://127.0.0.1:{web}"
-        _wait_token_http(base + "/health", token, serve)
-        emulator = subprocess.Popen(
-            [*CLI, "emulate", "storm-gust", "--to", f"127.0.0.1:{udp}", "--crane-id", "9"],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
+    tokens = ("--http-tokens", str(tmp_path / "tokens"))
+    with (
+        running_service(tmp_path, *tokens, token=token, stdout=subprocess.DEVNULL) as svc,
+        emulating(svc.udp, "storm-gust", "--crane-id", "9"),
+    ):
+        base = svc.base
         browser.get(base + "/")
         form = browser.find_element("id", "login")
         wait_for(form.is_displayed, 20, "the token form")
@@ -176,24 +101,3 @@ def test_token_form_refuses_a_wrong_token_and_the_right_one_shows_live_data(brow
             "points in the plots",
         )
         assert points
-    finally:
-        if emulator is not None and emulator.poll() is None:
-            emulator.kill()
-        serve.terminate()
-        serve.wait(20)
-
-
-def _wait_token_http(url: str, token: str, proc: subprocess.Popen, timeout: float = 120.0) -> None:
-    import urllib.request
-
-    deadline = time.monotonic() + timeout
-    req = urllib.request.Request(url, headers={"Authorization": f"Bearer {token}"})
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            raise AssertionError(f"service exited: {proc.stderr.read()}")
-        try:
-            urllib.request.urlopen(req, timeout=2).close()
-            return
-        except OSError:
-            time.sleep(0.2)
-    raise AssertionError("service did not come up")

@@ -17,7 +17,7 @@ from aiohttp import web
 
 from cranesense.interfaces.http_auth import load_tokens, protect
 from cranesense.web import live
-from tests.cli.test_serve import free_port
+from tests.service_process import free_port
 from tests.web.chromium import needs_browser, wait_for
 
 pytestmark = needs_browser
