@@ -47,7 +47,9 @@ from tests.interfaces.conftest import (
     MQTT_PASSWORD,
     MQTT_USER,
     Broker,
+    crane_object,
     make_client_certificate,
+    scada,
 )
 
 URI = "urn:cranesense-bench:scada"
@@ -85,29 +87,14 @@ def plant(opc: int, cert: str, key: str, cranes: int, mqtt_port: int) -> None:
 
 
 async def _scada(port, cert, key, cranes, counts, ready) -> None:
-    from asyncua import Client, ua
-    from asyncua.crypto.security_policies import SecurityPolicyBasic256Sha256
-
-    from cranesense.interfaces.opcua import NAMESPACE
-
     while True:  # the service answers HTTP before its OPC UA server listens
         try:
             socket.create_connection(("127.0.0.1", port), 1.0).close()
             break
         except OSError:
             await asyncio.sleep(0.2)
-    c = Client(f"opc.tcp://127.0.0.1:{port}", timeout=60)
-    c.application_uri = URI
-    c.set_user("scada")
-    c.set_password("bench password")
-    await c.set_security(
-        SecurityPolicyBasic256Sha256,
-        str(cert),
-        str(key),
-        mode=ua.MessageSecurityMode.SignAndEncrypt,
-    )
-    async with c:
-        ns = await c.get_namespace_index(NAMESPACE)
+    url = f"opc.tcp://127.0.0.1:{port}"
+    async with scada(url, cert, key, "scada", "bench password", URI, timeout=60) as (c, ns):
 
         class Handler:
             def datachange_notification(self, node, val, data):
@@ -116,14 +103,9 @@ async def _scada(port, cert, key, cranes, counts, ready) -> None:
         sub = await c.create_subscription(100, Handler())
         nodes = []
         for cid in range(1, cranes + 1):
-            while True:
-                try:
-                    crane = await c.nodes.objects.get_child(f"{ns}:Crane {cid}")
-                    nodes.append(await crane.get_child(f"{ns}:Verdict"))
-                    nodes.append(await crane.get_child(f"{ns}:WheelLoadRR"))
-                    break
-                except ua.UaStatusCodeError:
-                    await asyncio.sleep(0.2)
+            crane = await crane_object(c, ns, cid, timeout=600)
+            nodes.append(await crane.get_child(f"{ns}:Verdict"))
+            nodes.append(await crane.get_child(f"{ns}:WheelLoadRR"))
             if cid % 10 == 0:
                 print(f"SCADA: {cid} cranes found", file=sys.stderr, flush=True)
         await sub.subscribe_data_change(nodes)

@@ -1,8 +1,11 @@
 """Real components for the interface tests: a mosquitto broker, a Sparkplug subscriber that
-decodes with its own compile of the Tahu .proto, client certificates for OPC UA."""
+decodes with its own compile of the Tahu .proto, client certificates for OPC UA and a SCADA
+client that logs in with one (also used by benchmarks/)."""
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
 import os
 import shutil
 import socket
@@ -200,3 +203,48 @@ def make_client_certificate(
         )
     )
     return cert, key
+
+
+@contextlib.asynccontextmanager
+async def scada(
+    url: str,
+    cert: str | Path,
+    key: str | Path,
+    user: str,
+    password: str,
+    uri: str,
+    timeout: float = 10.0,
+):
+    """An asyncua client logged in as `user` over Basic256Sha256 Sign&Encrypt with the client
+    certificate `cert` (application URI `uri`); yields (client, cranesense namespace index)."""
+    from asyncua import Client, ua
+    from asyncua.crypto.security_policies import SecurityPolicyBasic256Sha256
+
+    from cranesense.interfaces.opcua import NAMESPACE
+
+    c = Client(url, timeout=timeout)
+    c.application_uri = uri
+    c.set_user(user)
+    c.set_password(password)
+    await c.set_security(
+        SecurityPolicyBasic256Sha256,
+        str(cert),
+        str(key),
+        mode=ua.MessageSecurityMode.SignAndEncrypt,
+    )
+    async with c:
+        yield c, await c.get_namespace_index(NAMESPACE)
+
+
+async def crane_object(c, ns: int, cid: int, timeout: float = 30.0):
+    """Crane `cid`'s object, once the server has made it (it appears with its first verdict)."""
+    from asyncua import ua
+
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            return await c.nodes.objects.get_child(f"{ns}:Crane {cid}")
+        except ua.UaStatusCodeError:
+            if time.monotonic() > deadline:
+                raise AssertionError(f"no Crane {cid} in the address space") from None
+            await asyncio.sleep(0.1)

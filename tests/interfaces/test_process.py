@@ -10,16 +10,14 @@ import time
 from typing import ClassVar
 
 import pytest
-from asyncua import Client, ua
-from asyncua.crypto.security_policies import SecurityPolicyBasic256Sha256
 
 from cranesense.interfaces import PublisherError
-from cranesense.interfaces.opcua import NAMESPACE, VERDICTS, OpcUaConfig, OpcUaServer
+from cranesense.interfaces.opcua import VERDICTS, OpcUaConfig, OpcUaServer
 from cranesense.interfaces.process import PublisherProcess, pack, unpack
 from cranesense.interfaces.sparkplug import SparkplugConfig, SparkplugNode
 from cranesense.interfaces.users import Users, hash_password
 from tests.cli.test_serve import free_port
-from tests.interfaces.conftest import MQTT_USER, make_client_certificate
+from tests.interfaces.conftest import MQTT_USER, crane_object, make_client_certificate, scada
 
 URI = "urn:cranesense-tests:process"
 
@@ -140,26 +138,9 @@ def test_opcua_in_a_child_serves_clients_and_reports_its_counts(certs):
             assert sink.url.startswith("opc.tcp://127.0.0.1:") and not sink.url.endswith(":0")
             assert sink.proc.poll() is None
             sink.offer(2, verdict("SAFE"))
-            c = Client(sink.url, timeout=10)
-            c.application_uri = URI
-            c.set_user("operator")
-            c.set_password("pw in the child")
-            await c.set_security(
-                SecurityPolicyBasic256Sha256,
-                str(cert),
-                str(key),
-                mode=ua.MessageSecurityMode.SignAndEncrypt,
-            )
-            async with c:
-                ns = await c.get_namespace_index(NAMESPACE)
+            async with scada(sink.url, cert, key, "operator", "pw in the child", URI) as (c, ns):
+                crane = await crane_object(c, ns, 2)
                 deadline = time.monotonic() + 30
-                while True:
-                    try:
-                        crane = await c.nodes.objects.get_child(f"{ns}:Crane 2")
-                        break
-                    except ua.UaStatusCodeError:
-                        assert time.monotonic() < deadline, "the crane never appeared"
-                        await asyncio.sleep(0.1)
                 node = await crane.get_child(f"{ns}:Verdict")
                 sink.offer(2, verdict("DANGER", 0.0))
                 while VERDICTS[await node.read_value()] != "DANGER":

@@ -13,17 +13,16 @@ import subprocess
 import time
 import urllib.request
 
-from asyncua import Client, ua
-from asyncua.crypto.security_policies import SecurityPolicyBasic256Sha256
-
-from cranesense.interfaces.opcua import NAMESPACE, VERDICTS
+from cranesense.interfaces.opcua import VERDICTS
 from cranesense.interfaces.sparkplug import METRICS, _alias
 from tests.cli.test_serve import CLI, free_port
 from tests.interfaces.conftest import (
     MQTT_PASSWORD,
     MQTT_USER,
+    crane_object,
     make_client_certificate,
     metric_values,
+    scada,
 )
 
 TOKEN = "t0ken-for-the-tests-0123456789"
@@ -182,26 +181,9 @@ def _alive(pid: int) -> bool:
 async def _opcua_until_danger(port, cert, key, broker, subscriber):
     """Subscribe to crane 1's Verdict; kill the broker 2 s into the storm, restart it 4 s
     later (the service's next try is later still, so the subscriber is back first)."""
-    c = Client(f"opc.tcp://127.0.0.1:{port}", timeout=10)
-    c.application_uri = URI
-    c.set_user("plc")
-    c.set_password("plc password 1")
-    await c.set_security(
-        SecurityPolicyBasic256Sha256,
-        str(cert),
-        str(key),
-        mode=ua.MessageSecurityMode.SignAndEncrypt,
-    )
-    async with c:
-        ns = await c.get_namespace_index(NAMESPACE)
-        deadline = time.monotonic() + 30
-        while True:
-            try:
-                crane = await c.nodes.objects.get_child(f"{ns}:Crane 1")
-                break
-            except ua.UaStatusCodeError:
-                assert time.monotonic() < deadline, "no crane in the address space"
-                await asyncio.sleep(0.1)
+    url = f"opc.tcp://127.0.0.1:{port}"
+    async with scada(url, cert, key, "plc", "plc password 1", URI) as (c, ns):
+        crane = await crane_object(c, ns, 1)
         verdicts: list[str] = []
 
         class Handler:
