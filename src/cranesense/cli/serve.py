@@ -7,6 +7,7 @@ import functools
 import gc
 import ipaddress
 import logging
+import math
 import signal
 import socket
 from pathlib import Path
@@ -206,6 +207,14 @@ def serve(
         bool,
         typer.Option("--opcua-insecure", help="Also a None endpoint (test benches only)."),
     ] = False,
+    opcua_deadband: Annotated[
+        float,
+        typer.Option(
+            "--opcua-deadband",
+            metavar="NEWTONS",
+            help="Smallest wheel or corner load change written to OPC UA [N]; 0: every change.",
+        ),
+    ] = 100.0,
     mqtt: Annotated[
         str | None,
         typer.Option(
@@ -277,6 +286,7 @@ def serve(
                 data_dir,
                 publish_rate,
                 crane,
+                opcua_deadband,
             )
         )
     elif opcua_users or opcua_trust or opcua_insecure or opcua_cert or opcua_key:
@@ -440,7 +450,7 @@ def _tokens(path: Path | None, http: tuple[str, int]) -> frozenset[bytes] | None
         fail(str(exc))
 
 
-def _opcua(url, users, trust, cert, key, insecure, data_dir, rate, crane) -> VerdictSink:
+def _opcua(url, users, trust, cert, key, insecure, data_dir, rate, crane, deadband) -> VerdictSink:
     from cranesense.interfaces.opcua import CraneInfo, OpcUaConfig, OpcUaServer, parse_url
     from cranesense.interfaces.users import Users, UsersError
 
@@ -469,10 +479,12 @@ def _opcua(url, users, trust, cert, key, insecure, data_dir, rate, crane) -> Ver
         fail(f"--opcua-users {exc}")
     if not known.hashes:
         fail(f"--opcua-users {users}: no user in the file")
+    if not (deadband >= 0.0 and math.isfinite(deadband)):
+        fail(f"--opcua-deadband {deadband:g}: must be 0 or more newtons")
     with user_errors():
         info = CraneInfo.of(load_crane(crane))  # identification and rated speeds
     return OpcUaServer(
-        OpcUaConfig(url, known, trust, data_dir / "pki", cert, key, insecure, rate, info)
+        OpcUaConfig(url, known, trust, data_dir / "pki", cert, key, insecure, rate, info, deadband)
     )
 
 

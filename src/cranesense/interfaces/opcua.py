@@ -5,7 +5,8 @@ licence headers) are imported in that order. Each crane is a ``CraneMotionDevice
 object ``Crane <id>`` under Objects, with a ``CraneMotionDeviceType`` holding the trolley and
 gantry travel axes (``CraneAxisType``); what OPC 40020 lacks (the verdict, its reasons, the
 wheel loads, wind, offsets and the advice) sits on the same object in the cranesense
-namespace. The advised largest trolley speed is also written to the trolley axis' speed-limit
+namespace, with the portal's corner loads, corner lift and stability margin where the verdict has
+them. The advised largest trolley speed is also written to the trolley axis' speed-limit
 variables; the advice has no gantry speed, so the gantry axis' limits are 0 where the advice
 lets the gantry not move (stop recommended, or no gantry torque holds) and its rated speed,
 not enabled, otherwise. Each crane's Identification carries the crane spec's model and
@@ -20,12 +21,15 @@ refused. A ``None`` endpoint exists only with ``insecure=True``, which is logged
 
 The server runs in its own thread and event loop; :meth:`OpcUaServer.offer` only notes the
 verdict, and the thread writes the noted verdicts ``rate`` times a second on the server's fast
-path (``write_attribute_value``), each value only when it changed.
+path (``write_attribute_value``), each value only when it changed: a load [N] only when it
+moved more than :attr:`OpcUaConfig.load_deadband` from the value last written, unless the
+verdict or its criteria changed, when every changed value is written with it.
 """
 
 from __future__ import annotations
 
 import asyncio
+import functools
 import logging
 import math
 import socket
@@ -63,6 +67,15 @@ DOUBLES: tuple[tuple[str, tuple[str, str], str], ...] = (
     ("WheelLoadFR", ("indicators", "wheel_load_FR"), "N"),
     ("WheelLoadRL", ("indicators", "wheel_load_RL"), "N"),
     ("WheelLoadRR", ("indicators", "wheel_load_RR"), "N"),
+    ("CornerLoadA1", ("indicators", "gantry_load_A1"), "N"),
+    ("CornerLoadA2", ("indicators", "gantry_load_A2"), "N"),
+    ("CornerLoadB1", ("indicators", "gantry_load_B1"), "N"),
+    ("CornerLoadB2", ("indicators", "gantry_load_B2"), "N"),
+    ("CornerLiftA1", ("indicators", "gantry_lift_A1"), "m"),
+    ("CornerLiftA2", ("indicators", "gantry_lift_A2"), "m"),
+    ("CornerLiftB1", ("indicators", "gantry_lift_B1"), "m"),
+    ("CornerLiftB2", ("indicators", "gantry_lift_B2"), "m"),
+    ("StabilityMargin", ("indicators", "stability_margin"), "1"),
     ("LateralOffset", ("indicators", "lateral_offset"), "m"),
     ("VerticalLift", ("indicators", "vertical_lift"), "m"),
     ("WindMean", ("advice", "wind_mean"), "m/s"),
@@ -72,6 +85,10 @@ DOUBLES: tuple[tuple[str, tuple[str, str], str], ...] = (
     ("MaxSpeed", ("advice", "max_speed"), "m/s"),
     ("DataAge", ("", "data_age"), "s"),
 )
+LOAD_DEADBAND = 100.0
+"""Default load deadband [N]: 0.125% of the preset's 80 kN trolley wheel load, 0.02% of its
+520 kN corner load, below a load cell's accuracy (0.1-0.5% of its range) and 80 times finer
+than the smallest load criterion (10% of the wheel load)."""
 SPEED_LIMITS: tuple[str, ...] = (
     "SpeedLimitDirPlus",
     "SpeedLimitDirMinus",
@@ -149,6 +166,9 @@ class OpcUaConfig:
         How often the values are written [Hz].
     crane
         The crane spec's identification and rated speeds.
+    load_deadband
+        Smallest change of a wheel or corner load that is written [N], unless the verdict or
+        its criteria change with it; 0 writes every change.
     """
 
     url: str
@@ -160,6 +180,7 @@ class OpcUaConfig:
     insecure: bool = False
     rate: float = 10.0
     crane: CraneInfo = CraneInfo()
+    load_deadband: float = LOAD_DEADBAND
 
 
 def parse_url(url: str) -> tuple[str, int]:
@@ -407,7 +428,7 @@ class OpcUaServer(ThreadedPublisher):
             await var(name, math.nan, ua.VariantType.Double, unit)
         await var("StopRecommended", False, ua.VariantType.Boolean)
         gantry = (gantry_limits, gantry_flags, info.gantry_speed)
-        return _Crane(server, own, limits, flags, gantry)
+        return _Crane(server, own, limits, flags, gantry, self.config.load_deadband)
 
     async def _identify(self, system, device, values: dict[str, str]) -> None:
         """Write the identification to the crane's Identification (adding the optional
@@ -441,72 +462,138 @@ class OpcUaServer(ThreadedPublisher):
 
 
 class _Crane:
-    """One crane's nodes and the values last written to them (each written when it changes)."""
+    """One crane's nodes and the values last written to them (each written when it changes).
 
-    def __init__(self, server, own: dict, limits: list, flags: list, gantry: tuple) -> None:
-        self.server, self.own, self.limits, self.flags = server, own, limits, flags
-        self.gantry_limits, self.gantry_flags, self.gantry_rated = gantry
-        self.last: dict = {}
+    The values are kept in one list in a fixed order (no look-up by NodeId per value); the
+    DataValues written are never changed afterwards, so the server's subscriptions need not
+    copy them (:func:`_sealed`).
+    """
 
-    async def write(self, v: dict) -> int:
+    def __init__(
+        self, server, own: dict, limits: list, flags: list, gantry: tuple, deadband: float
+    ) -> None:
         from asyncua import ua
 
-        when = datetime.fromtimestamp(v.get("issued", 0.0), UTC)
+        self.server = server
+        self.gantry_limits, self.gantry_flags, self.gantry_rated = gantry
+        T = ua.VariantType
+        self.n_limits, self.n_flags = len(limits), len(flags)
+        # (node, type, deadband) in the order write() lists the values; the verdict first
+        self.slots: list[tuple[object, object, float]] = [
+            (own["Verdict"], T.Int32, 0.0),
+            (own["Criteria"], T.String, 0.0),
+            (own["Reasons"], T.String, 0.0),
+            (own["StopRecommended"], T.Boolean, 0.0),
+            *[(own[name], T.Double, deadband if unit == "N" else 0.0) for name, _, unit in DOUBLES],
+            *[(n, T.Double, 0.0) for n in limits],
+            *[(n, T.Boolean, 0.0) for n in flags],
+            *[(n, T.Double, 0.0) for n in self.gantry_limits],
+            *[(n, T.Boolean, 0.0) for n in self.gantry_flags],
+        ]
+        self.last: list = [_UNWRITTEN] * len(self.slots)
+        self._value, self._variant = _sealed(), ua.Variant
+        self._good = ua.StatusCode()
+        self._no_data = ua.StatusCode(ua.StatusCodes.BadNoData)
+        self._null = ua.Variant(None, T.Null)
+
+    def values(self, v: dict) -> list:
+        """The values of verdict `v` in the order of :attr:`slots` (NaN: not known)."""
         advice = v.get("advice") or {}
         groups = {"indicators": v.get("indicators") or {}, "advice": advice, "": v}
-        T = ua.VariantType
-        values: list[tuple[object, object, object]] = [
-            (self.own["Verdict"], VERDICTS.index(v["verdict"]), T.Int32),
-            (self.own["Reasons"], list(v.get("reasons", ())), T.String),
-            (self.own["Criteria"], list(v.get("criteria", ())), T.String),
-            (self.own["StopRecommended"], bool(advice.get("stop_recommended", False)), T.Boolean),
+        unknown = v["verdict"] == "UNKNOWN"
+        values: list = [
+            VERDICTS.index(v["verdict"]),
+            list(v.get("criteria", ())),
+            list(v.get("reasons", ())),
+            bool(advice.get("stop_recommended", False)),
         ]
-        for name, (group, key), _ in DOUBLES:
+        for _, (group, key), _ in DOUBLES:
             x = groups[group].get(key)
-            values.append((self.own[name], math.nan if x is None else float(x), T.Double))
+            values.append(math.nan if x is None else float(x))
         speed = advice.get("max_speed")
-        speed = math.nan if speed is None or v["verdict"] == "UNKNOWN" else float(speed)
+        speed = math.nan if speed is None or unknown else float(speed)
         torque = advice.get("max_gantry_torque")
-        if v["verdict"] == "UNKNOWN" or (torque is None and not advice.get("stop_recommended")):
+        if unknown or (torque is None and not advice.get("stop_recommended")):
             gantry, limited = math.nan, False
         elif advice.get("stop_recommended") or (torque is not None and torque <= 0.0):
             gantry, limited = 0.0, True
         else:
             rated = self.gantry_rated
             gantry, limited = (math.nan if rated is None else float(rated)), False
-        values += [(n, speed, T.Double) for n in self.limits]
-        values += [(n, math.isfinite(speed), T.Boolean) for n in self.flags]
+        values += [speed] * self.n_limits
+        values += [math.isfinite(speed)] * self.n_flags
         # the advice has no gantry speed (max_speed is the trolley's stop): the gantry is
         # limited to 0 where the advice lets it not move, else left at its rated speed
-        values += [(n, s, T.Double) for n, s in zip(self.gantry_limits, [gantry] * 4, strict=True)]
-        values += [(n, limited, T.Boolean) for n in self.gantry_flags]
+        values += [gantry] * len(self.gantry_limits)
+        values += [limited] * len(self.gantry_flags)
+        return values
+
+    async def write(self, v: dict) -> int:
+        """Write what changed in verdict `v`; returns how many values were written."""
+        when = datetime.fromtimestamp(v.get("issued", 0.0), UTC)
+        values = self.values(v)
+        last = self.last
+        # a changed verdict or criteria carries every changed value with it (no deadband)
+        forced = values[0] != last[0] or values[1] != last[1]
+        write = self.server.write_attribute_value
+        sealed, variant, good = self._value, self._variant, self._good
         n = 0
-        for node, value, vtype in values:
-            if self.last.get(node) == value and not _nan(value):
+        for k, value in enumerate(values):
+            old = last[k]
+            if value == old:
                 continue
-            if _nan(value) and _nan(self.last.get(node)):
-                continue
-            self.last[node] = value
-            if _nan(value):  # no value: bad quality rather than a NaN a PLC might use
-                dv = ua.DataValue(
-                    ua.Variant(None, ua.VariantType.Null),
-                    StatusCode=ua.StatusCode(ua.StatusCodes.BadNoData),
-                    SourceTimestamp=when,
-                )
+            node, vtype, deadband = self.slots[k]
+            if value != value:  # NaN: no value, bad quality rather than a NaN a PLC might use
+                if old != old:
+                    continue
+                dv = sealed(self._null, self._no_data, when)
             else:
-                dv = ua.DataValue(ua.Variant(value, vtype), SourceTimestamp=when)
-            await self.server.write_attribute_value(node, dv)
+                if (
+                    deadband
+                    and not forced
+                    and old.__class__ is float
+                    and old == old
+                    and abs(value - old) <= deadband
+                ):
+                    continue
+                dv = sealed(variant(value, vtype), good, when)
+            last[k] = value
+            await write(node, dv)
             n += 1
         return n
+
+
+_UNWRITTEN = object()
+"""What a crane's values are before their first write (equal to no value)."""
+
+
+@functools.cache
+def _sealed():
+    """A DataValue class whose copies are the value itself.
+
+    asyncua's monitored items deep-copy every value written to a subscribed node, "to prevent
+    referencing the inner value" should the writer change it later; that copy of a DataValue
+    with its timestamp took a third of the server's time. The values written here are made for
+    one write and never changed (the next write makes a new one), so sharing them is safe. The
+    encoding goes by the declared field types, so the subclass encodes as a DataValue.
+    """
+    from asyncua import ua
+
+    class SealedDataValue(ua.DataValue):
+        __slots__ = ()
+
+        def __copy__(self):
+            return self
+
+        def __deepcopy__(self, memo):
+            return self
+
+    return SealedDataValue
 
 
 def _first_line(exc: BaseException) -> str:
     text = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
     return text.strip().splitlines()[0].split(". See ")[0]
-
-
-def _nan(x: object) -> bool:
-    return isinstance(x, float) and math.isnan(x)
 
 
 async def _verdict_enum(server, ns: int):

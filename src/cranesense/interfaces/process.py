@@ -52,8 +52,18 @@ INDICATORS: tuple[str, ...] = (
     "wheel_load_RR",
     "lateral_offset",
     "vertical_lift",
+    "gantry_load_A1",
+    "gantry_load_A2",
+    "gantry_load_B1",
+    "gantry_load_B2",
+    "gantry_lift_A1",
+    "gantry_lift_A2",
+    "gantry_lift_B1",
+    "gantry_lift_B2",
+    "stability_margin",
 )
-"""The indicators the publishers read, in their packed order."""
+"""The indicators the publishers read, in their packed order (the portal's absent, or NaN,
+for a crane without one)."""
 ADVICE: tuple[str, ...] = (
     "wind_mean",
     "wind_gust",

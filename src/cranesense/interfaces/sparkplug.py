@@ -69,9 +69,21 @@ METRICS: tuple[tuple[str, str, str, int], ...] = (
     ("advice/max_gantry_torque", "advice", "max_gantry_torque", DOUBLE),
     ("advice/max_speed", "advice", "max_speed", DOUBLE),
     ("advice/stop_recommended", "advice", "stop_recommended", BOOLEAN),
+    # the portal's, after the trolley's so that those keep their aliases
+    ("corner_load/A1", "indicators", "gantry_load_A1", DOUBLE),
+    ("corner_load/A2", "indicators", "gantry_load_A2", DOUBLE),
+    ("corner_load/B1", "indicators", "gantry_load_B1", DOUBLE),
+    ("corner_load/B2", "indicators", "gantry_load_B2", DOUBLE),
+    ("corner_lift/A1", "indicators", "gantry_lift_A1", DOUBLE),
+    ("corner_lift/A2", "indicators", "gantry_lift_A2", DOUBLE),
+    ("corner_lift/B1", "indicators", "gantry_lift_B1", DOUBLE),
+    ("corner_lift/B2", "indicators", "gantry_lift_B2", DOUBLE),
+    ("stability_margin", "indicators", "stability_margin", DOUBLE),
 )
 UNITS = {
     "wheel_load": "N",
+    "corner_load": "N",
+    "corner_lift": "m",
     "offset": "m",
     "wind": "m/s",
     "advice/max_trolley_torque": "N*m",
