@@ -20,7 +20,7 @@ from cranesense.interfaces.opcua import (
     OpcUaServer,
 )
 from cranesense.interfaces.users import Users, hash_password
-from tests.interfaces.conftest import make_client_certificate
+from tests.interfaces.conftest import crane_object, make_client_certificate
 
 CLIENT_URI = "urn:cranesense-tests:scada"
 ROBOTICS = "http://opcfoundation.org/UA/Robotics/"
@@ -249,3 +249,81 @@ def test_identification_and_the_gantry_axis_speed_limits(server):
 
 async def _is(read, expected) -> bool:
     return await read == expected
+
+
+CORNERS = {"A1": 512_000.0, "A2": 498_000.0, "B1": 505_000.0, "B2": 490_000.0}
+PORTAL = {f"gantry_load_{c}": n for c, n in CORNERS.items()} | {
+    "stability_margin": 1.8,
+    "gantry_lift_A1": 0.0,
+}
+ROUND_TRIP = 1e-6
+"""A load's error through an OPC UA Double [N]: none but the float's own (1e-10 N at 5e5 N)."""
+
+
+def test_corner_loads_reach_a_subscription_and_small_changes_wait_for_the_deadband(server):
+    srv, good, _ = server
+    deadband = srv.config.load_deadband
+    assert deadband > 0.0
+
+    async def run():
+        c = await secure(client(srv.url, good), good)
+        async with c:
+            srv.offer(5, verdict("SAFE", **PORTAL) | {"data_age": 0.01})
+            srv.offer(6, verdict("SAFE"))  # a crane without a portal
+            ns = await c.get_namespace_index(NAMESPACE)
+            crane = await crane_object(c, ns, 5, timeout=10)
+            loads = {k: await crane.get_child(f"{ns}:CornerLoad{k}") for k in CORNERS}
+            age = await crane.get_child(f"{ns}:DataAge")
+            seen: dict = {}
+
+            class Handler:
+                def datachange_notification(self, node, val, data):
+                    seen.setdefault(node.nodeid, []).append(val)
+
+            sub = await c.create_subscription(20, Handler())
+            await sub.subscribe_data_change([*loads.values(), age])
+
+            async def until(fn, what):
+                deadline = time.monotonic() + 10
+                while not fn():
+                    assert time.monotonic() < deadline, what
+                    await asyncio.sleep(0.02)
+
+            await until(lambda: len(seen) == 5, "the corner loads in the subscription")
+            for name, node in loads.items():
+                assert abs(seen[node.nodeid][-1] - CORNERS[name]) <= ROUND_TRIP
+            margin = await (await crane.get_child(f"{ns}:StabilityMargin")).read_value()
+            assert abs(margin - 1.8) <= 1e-12
+            assert await (await crane.get_child(f"{ns}:CornerLiftA1")).read_value() == 0.0
+            lift_b2 = await crane.get_child(f"{ns}:CornerLiftB2")  # not in the verdict
+            dv = await lift_b2.read_data_value(raise_on_bad_status=False)
+            assert dv.StatusCode.value == ua.StatusCodes.BadNoData
+
+            async def offer(v: dict, data_age: float) -> list:
+                # DataAge has no deadband and is written after the loads: once its change
+                # has arrived, so has any load change of the same verdict
+                srv.offer(5, v | {"data_age": data_age})
+                await until(lambda: seen[age.nodeid][-1] == data_age, f"data age {data_age}")
+                return seen[loads["A1"].nodeid]
+
+            a1 = CORNERS["A1"]
+            n = len(await offer(verdict("SAFE", **PORTAL), 0.015))
+            within = PORTAL | {"gantry_load_A1": a1 + 0.5 * deadband}
+            assert len(await offer(verdict("SAFE", **within), 0.02)) == n, "within the deadband"
+            assert abs(await loads["A1"].read_value() - a1) <= ROUND_TRIP
+            # beyond the deadband from the value last written (not from the one held back)
+            beyond = PORTAL | {"gantry_load_A1": a1 + 1.5 * deadband}
+            got = await offer(verdict("SAFE", **beyond), 0.03)
+            assert len(got) == n + 1 and abs(got[-1] - (a1 + 1.5 * deadband)) <= ROUND_TRIP
+            # a change within the deadband that comes with a verdict change is written
+            tiny = PORTAL | {"gantry_load_A1": a1 + 1.6 * deadband}
+            got = await offer(verdict("DANGER", ["A1 corner load alarm"], **tiny), 0.04)
+            assert len(got) == n + 2 and abs(got[-1] - (a1 + 1.6 * deadband)) <= ROUND_TRIP
+            # the crane without a portal: its corner values not known (bad quality, no NaN)
+            other = await crane_object(c, ns, 6, timeout=10)
+            node = await other.get_child(f"{ns}:CornerLoadB2")
+            dv = await node.read_data_value(raise_on_bad_status=False)
+            assert dv.StatusCode.value == ua.StatusCodes.BadNoData and dv.Value.Value is None
+            await sub.delete()
+
+    asyncio.run(run())

@@ -4,6 +4,7 @@ that come back as one line, counts back to the service, a clean stop."""
 from __future__ import annotations
 
 import asyncio
+import math
 import pickle
 import socket
 import time
@@ -46,6 +47,12 @@ def test_pack_keeps_what_the_publishers_read():
     assert back["advice"]["max_trolley_torque"] is None
     assert "storm" not in back
     assert unpack(pack({**v, "advice": None}))["advice"] is None
+    # the portal's values travel too; NaN (a crane without a portal) reads as no value
+    portal = {"gantry_load_A1": 512_000.0, "gantry_lift_B2": 0.003, "stability_margin": math.nan}
+    back = unpack(pack({**v, "indicators": {**v["indicators"], **portal}}))["indicators"]
+    assert set(back) == {"wheel_load_RL", "gantry_load_A1", "gantry_lift_B2"}
+    assert abs(back["gantry_load_A1"] - 512_000.0) <= 1e-9  # N; a float passed on as it is
+    assert abs(back["gantry_lift_B2"] - 0.003) <= 1e-15  # m
 
 
 class _Template:

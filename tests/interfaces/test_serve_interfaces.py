@@ -15,6 +15,8 @@ import urllib.request
 
 from cranesense.interfaces.opcua import VERDICTS
 from cranesense.interfaces.sparkplug import METRICS, _alias
+from cranesense.safety import storm
+from cranesense.spec import CORNERS, load_crane
 from tests.cli.test_serve import CLI, free_port
 from tests.interfaces.conftest import (
     MQTT_PASSWORD,
@@ -101,10 +103,16 @@ def test_storm_gust_reaches_opcua_and_sparkplug_through_a_broker_restart(
             stderr=subprocess.DEVNULL,
         )
         seen = asyncio.run(_opcua_until_danger(opc, cert, key, broker, subscriber))
-        verdicts, speed, limit, reasons = seen
+        verdicts, speed, limit, reasons, corners = seen
         assert "DANGER" in verdicts
         assert any("lift" in r for r in reasons), reasons
         assert speed == limit  # the advice, where an OPC 40020 PLC reads its speed limit
+        # the portal's corner loads, as judged: together they carry the crane with its 20 t
+        # gate and lifting beam (within 1%: the swinging gate and the portal's sway move a
+        # little load up and down; the datagram's float32 adds 1e-7)
+        crane = load_crane("hydropower-150t")
+        weight = storm.gantry_weight(crane, 20_000.0 + crane.hoist.lifting_beam_mass)
+        assert abs(sum(corners) - weight) <= 0.01 * weight, (corners, weight)
         emulator.wait(60)
         # Sparkplug: DANGER with the lift-off reason, live or kept while the broker was away
         names = {_alias(1, k): m[0] for k, m in enumerate(METRICS)}
@@ -121,6 +129,8 @@ def test_storm_gust_reaches_opcua_and_sparkplug_through_a_broker_restart(
 
         v = subscriber.wait(danger, 30, "DANGER with the lift-off reason in Sparkplug")
         assert "lift" in v["reasons"] and "lift_off" in v["criteria"]
+        sparkplug_corners = [v[f"corner_load/{k}"] for k in CORNERS]
+        assert abs(sum(sparkplug_corners) - weight) <= 0.01 * weight, sparkplug_corners
         # after the restart: NBIRTH, the DBIRTH, then the kept changes (historical), all of
         # them: the buffer held the whole outage
         topics = [t for t, _ in subscriber.messages]
@@ -201,6 +211,9 @@ async def _opcua_until_danger(port, cert, key, broker, subscriber):
             await asyncio.sleep(0.05)
         reasons = await (await crane.get_child(f"{ns}:Reasons")).read_value()
         speed = await (await crane.get_child(f"{ns}:MaxSpeed")).read_value()
+        corners = [
+            await (await crane.get_child(f"{ns}:CornerLoad{k}")).read_value() for k in CORNERS
+        ]
         rob = await c.get_namespace_index("http://opcfoundation.org/UA/Robotics/")
         di = await c.get_namespace_index("http://opcfoundation.org/UA/DI/")
         ch = await c.get_namespace_index("http://opcfoundation.org/UA/CranesHoists/")
@@ -208,4 +221,4 @@ async def _opcua_until_danger(port, cert, key, broker, subscriber):
         limit_node = await crane.get_child([*path, f"{di}:ParameterSet", f"{ch}:SpeedLimitDirPlus"])
         limit = await limit_node.read_value()
         await sub.delete()
-        return verdicts, speed, limit, reasons
+        return verdicts, speed, limit, reasons, corners

@@ -10,14 +10,24 @@ import paho.mqtt.client as mqtt
 from cranesense.interfaces.sparkplug import METRICS, SparkplugConfig, SparkplugNode, _alias
 from tests.interfaces.conftest import MQTT_PASSWORD, MQTT_USER, metric_values
 
+CORNERS = {
+    "gantry_load_A1": 512_000.0,
+    "gantry_load_A2": 0.0,
+    "gantry_load_B1": 505_000.0,
+    "gantry_load_B2": 490_000.0,
+    "gantry_lift_A2": 0.004,
+    "stability_margin": 0.95,
+}
+"""A portal's values as the service's verdict has them (A2 lifted off by 4 mm)."""
 
-def verdict(name: str, load: float = 80_000.0, reasons=()) -> dict:
+
+def verdict(name: str, load: float = 80_000.0, reasons=(), portal: dict | None = None) -> dict:
     return {
         "crane_id": 1,
         "verdict": name,
         "criteria": ["lift_off"] if name == "DANGER" else [],
         "reasons": list(reasons),
-        "indicators": {} if name == "UNKNOWN" else {"wheel_load_RL": load},
+        "indicators": {} if name == "UNKNOWN" else {"wheel_load_RL": load, **(portal or {})},
         "advice": {"max_speed": 0.5, "stop_recommended": False, "wind_mean": 10.0},
         "issued": time.time(),
     }
@@ -58,12 +68,24 @@ def test_births_data_on_change_death_seq_and_rebirth(
         dbirth = subscriber.wait(lambda: subscriber.of("DBIRTH", "crane-1"), 10, "DBIRTH")[0][1]
         assert {x.name for x in dbirth.metrics} == {name for name, *_ in METRICS}
         assert len({x.alias for x in dbirth.metrics}) == len(METRICS)
+        born = metric_values(dbirth, {})
+        # a verdict without the portal's values: the metrics are born null
+        assert born["corner_load/A1"] is None and born["stability_margin"] is None
+        units = {
+            x.name: x.properties.values[0].string_value for x in dbirth.metrics if x.properties.keys
+        }
+        assert units["corner_load/B2"] == "N" and units["corner_lift/A1"] == "m"
         n.offer(1, verdict("SAFE"))  # nothing changed: no DDATA
-        n.offer(1, verdict("DANGER", 0.0, ["RL lifted off"]))
+        n.offer(1, verdict("DANGER", 0.0, ["RL lifted off"], CORNERS))
         ddata = subscriber.wait(lambda: subscriber.of("DDATA", "crane-1"), 10, "DDATA")
         values = metric_values(ddata[0][1], names(1))
         assert values["verdict"] == "DANGER" and values["reasons"] == "RL lifted off"
         assert values["wheel_load/RL"] == 0.0 and "advice/max_speed" not in values
+        for corner in ("A1", "A2", "B1", "B2"):  # a double's round trip: exact to 1e-9 N
+            assert abs(values[f"corner_load/{corner}"] - CORNERS[f"gantry_load_{corner}"]) <= 1e-9
+        assert abs(values["corner_lift/A2"] - 0.004) <= 1e-15
+        assert abs(values["stability_margin"] - 0.95) <= 1e-15
+        assert "corner_lift/A1" not in values  # still not known: unchanged, not sent
         n.offer(1, verdict("UNKNOWN", reasons=["no valid sample"]))
         subscriber.wait(lambda: subscriber.of("DDEATH", "crane-1"), 10, "DDEATH")
         seqs = [p.seq for t, p in subscriber.messages if "NDEATH" not in t and "NCMD" not in t]
