@@ -134,6 +134,16 @@ def test_interface_options_are_one_line_errors(tmp_path):
         ["--opcua", "http://127.0.0.1:4840"],
         ["--opcua", "opc.tcp://127.0.0.1:4840", "--opcua-users", str(users)],
         ["--opcua-insecure"],
+        [
+            "--opcua",
+            "opc.tcp://127.0.0.1:4840",
+            "--opcua-users",
+            str(users),
+            "--opcua-trust",
+            str(trust),
+            "--opcua-deadband",
+            "-1",
+        ],
         ["--mqtt", "mqtt://127.0.0.1:1883", "--mqtt-credentials", str(tmp_path / "creds")],
         ["--mqtt", "mqtt://127.0.0.1:1883", "--mqtt-node", "a/b"],
     ):
@@ -141,3 +151,4 @@ def test_interface_options_are_one_line_errors(tmp_path):
         assert r.returncode == 2, (args, r.stderr)
         lines = r.stderr.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("error:"), (args, r.stderr)
+        assert "--opcua-deadband" not in args or "--opcua-deadband -1" in lines[0], lines
