@@ -134,8 +134,19 @@ def test_interface_options_are_one_line_errors(tmp_path, cli_error):
         ["--opcua", "http://127.0.0.1:4840"],
         ["--opcua", "opc.tcp://127.0.0.1:4840", "--opcua-users", str(users)],
         ["--opcua-insecure"],
+        [
+            "--opcua",
+            "opc.tcp://127.0.0.1:4840",
+            "--opcua-users",
+            str(users),
+            "--opcua-trust",
+            str(trust),
+            "--opcua-deadband",
+            "-1",
+        ],
         ["--mqtt", "mqtt://127.0.0.1:1883", "--mqtt-credentials", str(tmp_path / "creds")],
         ["--mqtt", "mqtt://127.0.0.1:1883", "--mqtt-node", "a/b"],
     ):
         line = cli_error([*base, *args])
         assert args[0] in line or args[-2] in line, (args, line)
+        assert "--opcua-deadband" not in args or "--opcua-deadband -1" in line, line

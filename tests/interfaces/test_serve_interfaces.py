@@ -13,21 +13,26 @@ import subprocess
 import time
 import urllib.request
 
-from asyncua import Client, ua
-from asyncua.crypto.security_policies import SecurityPolicyBasic256Sha256
-
-from cranesense.interfaces.opcua import NAMESPACE, VERDICTS
+from cranesense.interfaces.opcua import VERDICTS
 from cranesense.interfaces.sparkplug import METRICS, _alias
+from cranesense.safety import storm
+from cranesense.spec import CORNERS, load_crane
 from tests.cli.test_serve import CLI, free_port
 from tests.interfaces.conftest import (
     MQTT_PASSWORD,
     MQTT_USER,
+    crane_object,
     make_client_certificate,
     metric_values,
+    scada,
 )
 
 TOKEN = "t0ken-for-the-tests-0123456789"
 URI = "urn:cranesense-tests:plc"
+ROCKING = 0.10
+"""How far the corner loads' sum strays from the crane's weight in storm-gust: the portal
+rocks and sways after the trolley's buffer impacts (the sum is the weight at rest, and on
+average; a unit or channel mix-up is off by far more)."""
 
 
 def get(url: str, token: str | None = TOKEN) -> str:
@@ -102,10 +107,16 @@ def test_storm_gust_reaches_opcua_and_sparkplug_through_a_broker_restart(
             stderr=subprocess.DEVNULL,
         )
         seen = asyncio.run(_opcua_until_danger(opc, cert, key, broker, subscriber))
-        verdicts, speed, limit, reasons = seen
+        verdicts, speed, limit, reasons, corners = seen
         assert "DANGER" in verdicts
         assert any("lift" in r for r in reasons), reasons
         assert speed == limit  # the advice, where an OPC 40020 PLC reads its speed limit
+        # the portal's corner loads, as judged: together they carry the crane with its 20 t
+        # gate and lifting beam (within 1%: the swinging gate and the portal's sway move a
+        # little load up and down; the datagram's float32 adds 1e-7)
+        crane = load_crane("hydropower-150t")
+        weight = storm.gantry_weight(crane, 20_000.0 + crane.hoist.lifting_beam_mass)
+        assert abs(sum(corners) - weight) <= ROCKING * weight, (corners, weight)
         emulator.wait(60)
         # Sparkplug: DANGER with the lift-off reason, live or kept while the broker was away
         names = {_alias(1, k): m[0] for k, m in enumerate(METRICS)}
@@ -122,6 +133,8 @@ def test_storm_gust_reaches_opcua_and_sparkplug_through_a_broker_restart(
 
         v = subscriber.wait(danger, 30, "DANGER with the lift-off reason in Sparkplug")
         assert "lift" in v["reasons"] and "lift_off" in v["criteria"]
+        sparkplug_corners = [v[f"corner_load/{k}"] for k in CORNERS]
+        assert abs(sum(sparkplug_corners) - weight) <= ROCKING * weight, sparkplug_corners
         # after the restart: NBIRTH, the DBIRTH, then the kept changes (historical), all of
         # them: the buffer held the whole outage
         topics = [t for t, _ in subscriber.messages]
@@ -182,26 +195,9 @@ def _alive(pid: int) -> bool:
 async def _opcua_until_danger(port, cert, key, broker, subscriber):
     """Subscribe to crane 1's Verdict; kill the broker 2 s into the storm, restart it 4 s
     later (the service's next try is later still, so the subscriber is back first)."""
-    c = Client(f"opc.tcp://127.0.0.1:{port}", timeout=10)
-    c.application_uri = URI
-    c.set_user("plc")
-    c.set_password("plc password 1")
-    await c.set_security(
-        SecurityPolicyBasic256Sha256,
-        str(cert),
-        str(key),
-        mode=ua.MessageSecurityMode.SignAndEncrypt,
-    )
-    async with c:
-        ns = await c.get_namespace_index(NAMESPACE)
-        deadline = time.monotonic() + 30
-        while True:
-            try:
-                crane = await c.nodes.objects.get_child(f"{ns}:Crane 1")
-                break
-            except ua.UaStatusCodeError:
-                assert time.monotonic() < deadline, "no crane in the address space"
-                await asyncio.sleep(0.1)
+    url = f"opc.tcp://127.0.0.1:{port}"
+    async with scada(url, cert, key, "plc", "plc password 1", URI) as (c, ns):
+        crane = await crane_object(c, ns, 1)
         verdicts: list[str] = []
 
         class Handler:
@@ -219,6 +215,9 @@ async def _opcua_until_danger(port, cert, key, broker, subscriber):
             await asyncio.sleep(0.05)
         reasons = await (await crane.get_child(f"{ns}:Reasons")).read_value()
         speed = await (await crane.get_child(f"{ns}:MaxSpeed")).read_value()
+        corners = [
+            await (await crane.get_child(f"{ns}:CornerLoad{k}")).read_value() for k in CORNERS
+        ]
         rob = await c.get_namespace_index("http://opcfoundation.org/UA/Robotics/")
         di = await c.get_namespace_index("http://opcfoundation.org/UA/DI/")
         ch = await c.get_namespace_index("http://opcfoundation.org/UA/CranesHoists/")
@@ -226,4 +225,4 @@ async def _opcua_until_danger(port, cert, key, broker, subscriber):
         limit_node = await crane.get_child([*path, f"{di}:ParameterSet", f"{ch}:SpeedLimitDirPlus"])
         limit = await limit_node.read_value()
         await sub.delete()
-        return verdicts, speed, limit, reasons
+        return verdicts, speed, limit, reasons, corners
