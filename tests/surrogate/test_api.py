@@ -7,7 +7,14 @@ import shutil
 
 import numpy as np
 
-from cranesense.surrogate import Stepper, load_model, read_dataset, train_fast
+from cranesense.surrogate import (
+    CORNER_OUTPUTS,
+    OUTPUTS,
+    Stepper,
+    load_model,
+    read_dataset,
+    train_fast,
+)
 from tests.surrogate.conftest import CHANNELS
 
 
@@ -19,8 +26,10 @@ def test_train_fast_gives_a_streamable_model(dataset_dir, tmp_path):
     assert model.train_time_ < 10
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["scope"] == "held-out runs"
+    # the preset crane's dataset has the portal: the corner loads follow the six
+    assert model.outputs_ == (*OUTPUTS, *CORNER_OUTPUTS)
     y = Stepper(model).update(np.zeros(len(model.features_)))
-    assert y.shape == (6,) and np.all(np.isfinite(y))
+    assert y.shape == (10,) and np.all(np.isfinite(y))
 
 
 def test_the_manifest_fingerprint_names_the_dataset(dataset_dir, tmp_path):

@@ -228,7 +228,7 @@ def doe_report(
     data = result.to_json(variance) | {"dataset": str(dataset), "design": manifest["design"]}
     (target / "pca.json").write_text(json.dumps(data, indent=2) + "\n")
     failed = np.array([not s.startswith("ok") for s in design["status"]], dtype=bool)
-    factors = [f for f in FACTOR_NAMES if np.unique(design[f]).size > 1]
+    factors = [f for f in FACTOR_NAMES if f in design and np.unique(design[f]).size > 1]
     pictures = {
         "scree.png": scree_figure(result, variance, f"PCA of the input channels: {name}"),
         "loadings.png": loadings_figure(result, f"PCA loadings: {name}"),
@@ -249,7 +249,9 @@ def _read_design(path: Path) -> dict[str, np.ndarray]:
         table = pq.read_table(path)
     except (OSError, ValueError) as exc:
         raise DatasetError(f"{path}: not a readable design file ({exc})") from None
-    missing = [c for c in (*FACTOR_NAMES, "status") if c not in table.column_names]
+    # a dataset from before the trolley position was a factor lacks that column only
+    needed = [f for f in FACTOR_NAMES if f != "trolley_position"]
+    missing = [c for c in (*needed, "status") if c not in table.column_names]
     if missing:
         raise DatasetError(f"{path}: no column {', '.join(missing)}")
     return {c: table.column(c).to_numpy(zero_copy_only=False) for c in table.column_names}

@@ -42,15 +42,12 @@ def _num(v: Any, fmt: str, k: float = 1.0) -> str:
 
 
 def metrics_table(ev: Evaluation, title: str) -> Table:
-    """Per-output metrics; wheel loads in kN, offsets in mm."""
-    from cranesense.surrogate import OUTPUTS
-
+    """Per-output metrics; wheel and corner loads in kN, offsets in mm."""
     table = Table(title=title)
     for col in ("output", "R^2", "R^2 of change", "RMSE", "max error", "RMSE / nominal",
                 "max / nominal", "in 95% band"):  # fmt: skip
         table.add_column(col, justify="left" if col == "output" else "right")
-    for name in OUTPUTS:
-        m = ev.outputs[name]
+    for name, m in ev.outputs.items():
         k, unit = _SCALE.get(name, (1e-3, "kN"))
         table.add_row(
             name,
@@ -77,8 +74,16 @@ def metrics_table(ev: Evaluation, title: str) -> Table:
 
 
 def print_evaluation(cons: Console, ev: Evaluation, title: str) -> None:
-    """The metrics table and the lift-off detection line."""
+    """The metrics table, the corner loads' summary where the model has them, and the lift-off
+    detection line."""
     cons.print(metrics_table(ev, title))
+    c = ev.pooled.get("corners")
+    if c is not None:
+        cons.print(
+            f"corner loads: R^2 {c['r2_min']:.4f} at the worst corner (mean {c['r2_mean']:.4f}), "
+            f"R^2 of change from rest {c['r2_dynamic_min']:.4f} at the worst",
+            markup=False,
+        )
     e = ev.events
     cons.print(
         f"lift-off ({e['criterion']}): {e['runs_with_liftoff']} of {e['runs']} runs, "
@@ -114,14 +119,14 @@ def evaluate(
 
     Figures show the worst and the median run: predicted against actual over time.
     """
-    from cranesense.surrogate import OUTPUTS, check_dataset, load_model, read_dataset
+    from cranesense.surrogate import check_dataset, load_model, read_dataset
     from cranesense.surrogate import evaluate as score
     from cranesense.surrogate.plots import save_trace_figure
 
     cons = console()
     with surrogate_errors():
         model = load_model(model_dir)
-        dataset = read_dataset(dataset_dir, (*model.features_, *OUTPUTS))
+        dataset = read_dataset(dataset_dir, (*model.features_, *model.outputs_))
         check_dataset(model, dataset)
         seen = dataset.fingerprint == model.dataset_fingerprint_
         runs = model.split_.test if seen else dataset.runs

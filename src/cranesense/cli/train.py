@@ -17,7 +17,8 @@ if TYPE_CHECKING:
     from cranesense.surrogate import TrainProgress
 
 PRESET_NAMES = ("fast", "paper")
-FEATURE_SET_NAMES = ("table1", "doe3")
+FEATURE_SET_NAMES = ("table1", "doe3", "table1x")
+OUTPUT_SET_NAMES = ("auto", "trolley", "portal")
 MODEL_KIND = "cranesense-surrogate"
 """:data:`cranesense.surrogate.artifact.KIND`, repeated so that ``--help`` needs no torch."""
 
@@ -47,8 +48,22 @@ def train(
         str, typer.Option("--preset", metavar="fast|paper", help="Network size.")
     ] = "fast",
     features: Annotated[
-        str, typer.Option("--features", metavar="table1|doe3", help="Input features.")
+        str,
+        typer.Option(
+            "--features",
+            metavar="table1|doe3|table1x",
+            help="Input features (table1x: table1 and the trolley position trolley_x).",
+        ),
     ] = "table1",
+    outputs: Annotated[
+        str,
+        typer.Option(
+            "--outputs",
+            metavar="auto|trolley|portal",
+            help="Outputs: the trolley's six, and the four corner loads (auto: where the "
+            "dataset has them).",
+        ),
+    ] = "auto",
     lstm_size: Annotated[
         int | None, typer.Option("--lstm-size", min=1, help="LSTM units [preset's].")
     ] = None,
@@ -83,11 +98,15 @@ def train(
         fail(f"--preset {preset!r}: choose one of {', '.join(PRESET_NAMES)}")
     if features not in FEATURE_SET_NAMES:
         fail(f"--features {features!r}: choose one of {', '.join(FEATURE_SET_NAMES)}")
+    if outputs not in OUTPUT_SET_NAMES:
+        fail(f"--outputs {outputs!r}: choose one of {', '.join(OUTPUT_SET_NAMES)}")
     _check_out(out)
     from cranesense.surrogate import (
+        CORNER_OUTPUTS,
         OUTPUTS,
         SurrogateRegressor,
         evaluate,
+        optional_outputs,
         read_dataset,
         resolve_features,
         save_model,
@@ -97,6 +116,7 @@ def train(
     model = SurrogateRegressor(
         preset=preset,
         features=features,
+        outputs=outputs,
         lstm_size=lstm_size,
         gru_size=gru_size,
         dropout=dropout,
@@ -115,7 +135,11 @@ def train(
         TimeElapsedColumn(),
     )
     with surrogate_errors():
-        dataset = read_dataset(dataset_dir, (*resolve_features(features), *OUTPUTS))
+        dataset = read_dataset(
+            dataset_dir, (*resolve_features(features), *OUTPUTS), optional=optional_outputs(outputs)
+        )
+        if outputs == "portal" and not set(CORNER_OUTPUTS) <= set(dataset.channels):
+            fail(f"--outputs portal: dataset {dataset_dir} has no corner loads (gantry_load_*)")
         errs = err_console()
         with Progress(*columns, console=errs) as bar:
             task = bar.add_task(f"training {preset}/{features}", total=iterations, train="-",

@@ -44,6 +44,7 @@ from cranesense.doe.layout import (
 )
 from cranesense.doe.parallel import ExecutionError, Executor, InProcess
 from cranesense.doe.runner import (
+    GANTRY_CHANNELS,
     INPUT_CHANNELS,
     OUTPUT_CHANNELS,
     RUN,
@@ -356,7 +357,7 @@ class DatasetWriter:
             "samples": report.samples,
             "columns": columns,
             "input_channels": list(INPUT_CHANNELS),
-            "output_channels": list(OUTPUT_CHANNELS),
+            "output_channels": [*OUTPUT_CHANNELS, *(c for c in GANTRY_CHANNELS if c in columns)],
             "versions": versions(self.model),
             "identity": self.identity,
             "fingerprint": self.fingerprint,

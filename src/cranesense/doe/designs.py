@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from cranesense.doe.space import (
+    DEFAULT_TROLLEY_POSITION,
     DESIGN_COLUMNS,
     FACTOR_NAMES,
     PAPER_FACTORS,
@@ -111,8 +112,8 @@ def paper_design(seed: int = 0, ranges: Mapping[str, Range] | None = None) -> De
     seed
         Seed of the per-run turbulence seeds.
     ranges
-        Fixed values of ``wind_direction`` and ``rope_length`` (``low == high``); default
-        :func:`~cranesense.doe.space.paper_ranges`.
+        Fixed values of ``wind_direction``, ``rope_length`` and ``trolley_position``
+        (``low == high``); default :func:`~cranesense.doe.space.paper_ranges`.
     """
     fixed = paper_ranges() | dict(ranges or {})
     for name, rng in fixed.items():
@@ -131,6 +132,7 @@ def paper_design(seed: int = 0, ranges: Mapping[str, Range] | None = None) -> De
         "wind_direction": np.full(n, fixed["wind_direction"].low),
         SEED: run_seeds(n, seed),
         "rope_length": np.full(n, fixed["rope_length"].low),
+        "trolley_position": np.full(n, fixed["trolley_position"].low),
     }
     levels = {
         "trolley_torque": list(PAPER_TORQUES),
@@ -151,10 +153,14 @@ def lhs_design(runs: int, ranges: Mapping[str, Range], seed: int = 0) -> Design:
 
     Each varying factor's range is cut into ``runs`` equal strata and every stratum holds
     exactly one point; a factor with ``low == high`` is held there. The same seed gives the
-    same design.
+    same design. ``ranges`` without ``trolley_position`` (written before it was a factor) hold
+    the trolley's start at mid-span.
     """
     if runs < 1:
         raise DesignError(f"--runs {runs}: a design needs at least one run")
+    if "trolley_position" not in ranges:
+        mid = Range(DEFAULT_TROLLEY_POSITION, DEFAULT_TROLLEY_POSITION)
+        ranges = {**ranges, "trolley_position": mid}
     missing = [k for k in FACTOR_NAMES if k not in ranges]
     if missing:
         raise DesignError(f"lhs design: no range for {', '.join(missing)}")

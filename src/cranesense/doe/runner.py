@@ -23,6 +23,7 @@ import numpy as np
 import pyarrow as pa
 
 from cranesense.doe.layout import PARTS, SCENARIOS, part_stem, run_name, write_bytes
+from cranesense.doe.space import DEFAULT_TROLLEY_POSITION
 from cranesense.physics.model import PORTAL_CHANNELS
 from cranesense.physics.simulation import RunResult, nominal_wheel_loads, payload_mass
 from cranesense.scenario import ramp_scenario, scenario_toml
@@ -54,6 +55,9 @@ OUTPUT_CHANNELS: tuple[str, ...] = (
     "vertical_lift",
 )
 """The six outputs of the surrogate: four wheel loads, lateral offset, vertical lift."""
+GANTRY_CHANNELS: tuple[str, ...] = PORTAL_CHANNELS
+"""The portal's outputs (corner loads and lifts, tilt, sway, stability margin): in a dataset
+whose model simulated the portal (the reduced model on a crane with one)."""
 
 
 class ModelUnavailable(RuntimeError):
@@ -137,6 +141,8 @@ def point_scenario(run: int, point: dict[str, float | int], options: RunOptions)
         rope_length=float(point["rope_length"]),
         output_rate=options.output_rate,
         name=run_name(run),
+        # a point of a design made before the trolley position was a factor: mid-span
+        trolley_position=float(point.get("trolley_position", DEFAULT_TROLLEY_POSITION)),
     )
 
 

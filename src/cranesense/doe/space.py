@@ -36,6 +36,7 @@ FACTORS: tuple[Factor, ...] = (
     Factor("wind_speed", "m/s", "mean wind speed reached after the ramp", 0.0),
     Factor("wind_direction", "rad", "direction the wind blows towards, from +x"),
     Factor("rope_length", "m", "rope length (suspension point to load)", 0.0, positive=True),
+    Factor("trolley_position", "m", "trolley's start position on its girder, from mid-span"),
 )
 """The stratified factors, in design-table order (``seed`` comes after ``wind_direction``)."""
 FACTOR_NAMES: tuple[str, ...] = tuple(f.name for f in FACTORS)
@@ -47,8 +48,10 @@ DESIGN_COLUMNS: tuple[str, ...] = (
     "wind_direction",
     SEED,
     "rope_length",
+    "trolley_position",
 )
-"""Columns of a design point, in the order of ``design.parquet``."""
+"""Columns of a design point, in the order of ``design.parquet`` (a dataset written before the
+trolley position was a factor has no ``trolley_position``: its trolley started at mid-span)."""
 
 PAPER_TORQUES: tuple[float, ...] = (7500.0, 10000.0, 13000.0)
 """The paper's trolley wheel torque levels [N*m] (section 3)."""
@@ -63,6 +66,9 @@ DEFAULT_DIRECTION = 0.0
 """Wind direction of the paper design [rad]: along +x, as in the paper's hazardous case."""
 DEFAULT_ROPE_LENGTH = 12.0
 """Rope length of the paper design [m] (the ``paper-hazard`` scenario's)."""
+DEFAULT_TROLLEY_POSITION = 0.0
+"""Trolley start of the paper design [m from mid-span]: the ramp scenario's, the trolley at
+mid-span as in every run before the portal."""
 
 
 @dataclass(frozen=True)
@@ -86,14 +92,24 @@ def default_ranges(crane: CraneSpec) -> dict[str, Range]:
     Torque and wind are the paper's ranges (section 3); the load runs from the empty lifting
     beam to the crane's rated gate; the wind turns from following the trolley's travel (0) to
     against it (pi), which covers every direction for a crane symmetric about its x-z plane;
-    the rope length is an assumed 8-16 m of a gate carried over a dam crest.
+    the rope length is an assumed 8-16 m of a gate carried over a dam crest. The trolley starts
+    anywhere from the low end of its travel range to the middle of it: the design's torque
+    drives it towards ``+x``, about 4.5-6 m in the default 10 s, so the runs sweep the whole
+    girder (a crane without a travel range keeps the trolley starting at mid-span).
     """
+    travel = crane.trolley.travel_range
+    start = (
+        Range(float(travel[0]), 0.5 * (float(travel[0]) + float(travel[1])))
+        if travel is not None
+        else Range(DEFAULT_TROLLEY_POSITION, DEFAULT_TROLLEY_POSITION)
+    )
     return {
         "trolley_torque": Range(7500.0, 13000.0),
         "payload_mass": Range(0.0, crane.gate.rated_mass),
         "wind_speed": Range(9.2, 35.0),
         "wind_direction": Range(0.0, math.pi),
         "rope_length": Range(8.0, 16.0),
+        "trolley_position": start,
     }
 
 
@@ -102,6 +118,7 @@ def paper_ranges() -> dict[str, Range]:
     return {
         "wind_direction": Range(DEFAULT_DIRECTION, DEFAULT_DIRECTION),
         "rope_length": Range(DEFAULT_ROPE_LENGTH, DEFAULT_ROPE_LENGTH),
+        "trolley_position": Range(DEFAULT_TROLLEY_POSITION, DEFAULT_TROLLEY_POSITION),
     }
 
 
@@ -111,6 +128,7 @@ _UNITS: dict[str, dict[str, float]] = {
     "trolley_torque": {"n*m": 1.0, "nm": 1.0, "kn*m": 1000.0, "knm": 1000.0},
     "wind_speed": {"m/s": 1.0},
     "rope_length": {"m": 1.0},
+    "trolley_position": {"m": 1.0},
 }
 _SPEC = re.compile(r"^\s*([A-Za-z_]+)\s*=\s*(.+?)\s*$")
 _UNIT = re.compile(r"^(.*?[0-9.])\s*([A-Za-z*/]+)$")

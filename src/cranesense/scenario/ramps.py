@@ -24,9 +24,12 @@ def ramp_scenario(
     output_rate: float = 50.0,
     name: str | None = None,
     description: str = "",
+    trolley_position: float = 0.0,
 ) -> Scenario:
     """Trolley from rest, torque 0 -> ``torque`` and mean wind 0.34 x -> ``wind_speed`` in
     ``ramp`` seconds, then held (paper section 4: 0 -> 11,000 N*m, 9.2 -> 27 m/s).
+
+    The trolley starts at ``trolley_position`` from mid-span (the paper's runs: 0).
 
     ``name`` defaults to ``ramp-<wind>-<torque>-<mass>``.
     """
@@ -41,7 +44,10 @@ def ramp_scenario(
             "output_rate": output_rate,
             "seed": seed,
             "payload": {"mass": payload_mass, "rope_length": rope_length},
-            "trolley": {"torque": [[0.0, 0.0], [ramp, torque]]},
+            "trolley": {
+                "torque": [[0.0, 0.0], [ramp, torque]],
+                "position0": trolley_position,
+            },
             "wind": {
                 "mean_speed": [[0.0, 0.34 * wind_speed], [ramp, wind_speed]],
                 "direction": direction,

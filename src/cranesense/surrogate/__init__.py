@@ -20,15 +20,23 @@ from cranesense.surrogate.artifact import (
 )
 from cranesense.surrogate.dataset import Dataset, DatasetError, Split, read_dataset, split_runs
 from cranesense.surrogate.evaluation import Evaluation, evaluate
-from cranesense.surrogate.features import FEATURE_SETS, OUTPUTS, resolve_features
+from cranesense.surrogate.features import (
+    CORNER_OUTPUTS,
+    FEATURE_SETS,
+    OUTPUT_SETS,
+    OUTPUTS,
+    resolve_features,
+)
 from cranesense.surrogate.network import PRESETS, SurrogateNet
 from cranesense.surrogate.scaler import MinMaxScaler
 from cranesense.surrogate.stepper import Stepper
 from cranesense.surrogate.training import SurrogateRegressor, TrainProgress
 
 __all__ = [
+    "CORNER_OUTPUTS",
     "FEATURE_SETS",
     "OUTPUTS",
+    "OUTPUT_SETS",
     "PRESETS",
     "ArtifactError",
     "Dataset",
@@ -64,7 +72,7 @@ def train(
     runs, and save it with those metrics to ``out_dir``."""
     model = SurrogateRegressor(**params)
     channels = (*resolve_features(model.features), *OUTPUTS)
-    dataset = read_dataset(dataset_dir, channels)
+    dataset = read_dataset(dataset_dir, channels, optional=optional_outputs(model.outputs))
     model.fit(dataset, callback=callback)
     ev = evaluate(model, dataset, mc_samples=mc_samples)
     save_model(model, out_dir, metrics=ev.to_json())
@@ -76,10 +84,18 @@ def train_fast(
     out_dir: str | Path,
     max_time: float = 120.0,
     callback: Callable[[TrainProgress], None] | None = None,
+    features: str = "table1",
 ) -> Path:
-    """A ``fast``-preset, ``table1`` model for demos: at most ``max_time`` seconds of training.
+    """A ``fast``-preset model for demos: at most ``max_time`` seconds of training.
 
-    Returns the model folder, ready for ``Stepper(load_model(path))``.
+    It learns the corner loads too where the dataset has them; ``features="table1x"`` feeds it
+    the trolley's position, which the corners need. Returns the model folder, ready for
+    ``Stepper(load_model(path))``.
     """
-    train(dataset_dir, out_dir, callback, preset="fast", features="table1", max_time=max_time)
+    train(dataset_dir, out_dir, callback, preset="fast", features=features, max_time=max_time)
     return Path(out_dir)
+
+
+def optional_outputs(outputs: str) -> tuple[str, ...]:
+    """The channels to read where a dataset has them, for a model of output set ``outputs``."""
+    return () if outputs == "trolley" else CORNER_OUTPUTS

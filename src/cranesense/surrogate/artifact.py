@@ -31,7 +31,7 @@ from safetensors.torch import save as save_tensors
 
 from cranesense.surrogate.dataset import Dataset, Split
 from cranesense.surrogate.export import export_onnx
-from cranesense.surrogate.features import OUTPUTS, encoded_names
+from cranesense.surrogate.features import OUTPUT_SETS, encoded_names
 from cranesense.surrogate.network import Architecture, SurrogateNet
 from cranesense.surrogate.scaler import MinMaxScaler
 from cranesense.surrogate.training import SurrogateRegressor
@@ -190,10 +190,14 @@ def load_model(
                 "re-copy or retrain the model"
             )
         blobs[name] = data
-    if tuple(meta.get("outputs", ())) != OUTPUTS or tuple(meta.get("inputs", ())) != encoded_names(
-        feats
-    ):
+    outputs = tuple(meta.get("outputs", ()))
+    # a model trained before the corner loads has the six trolley outputs: still loads
+    if outputs not in OUTPUT_SETS.values() or tuple(meta.get("inputs", ())) != encoded_names(feats):
         raise ArtifactError(f"{folder}: model.json lists inputs/outputs this version cannot use")
+    if arch.n_outputs != len(outputs):
+        raise ArtifactError(
+            f"{folder / 'model.json'}: {len(outputs)} outputs, its architecture {arch.n_outputs}"
+        )
     try:
         tensors = load_tensors(blobs["weights.safetensors"])
     except (SafetensorError, ValueError) as exc:
@@ -220,13 +224,15 @@ def load_model(
     params["features"] = (
         feats if not isinstance(params.get("features"), str) else params["features"]
     )
+    # the output set the model has (an older model.json names none: its six are "trolley")
+    params["outputs"] = next(k for k, v in OUTPUT_SETS.items() if v == outputs)
     try:
         model = SurrogateRegressor(**params)
     except TypeError as exc:
         raise ArtifactError(f"{folder / 'model.json'}: unknown parameter ({exc})") from None
     model.features_ = feats
     model.inputs_ = encoded_names(feats)
-    model.outputs_ = OUTPUTS
+    model.outputs_ = outputs
     model.arch_ = arch
     model.net_ = net
     model.input_scaler_ = in_scaler
@@ -270,7 +276,7 @@ def check_compatible(
 def check_dataset(model: SurrogateRegressor, dataset: Dataset) -> None:
     """Refuse a dataset of another crane or without the model's channels."""
     check_compatible(model, spec_hash=dataset.spec_hash)
-    missing = [c for c in (*model.features_, *OUTPUTS) if c not in dataset.channels]
+    missing = [c for c in (*model.features_, *model.outputs_) if c not in dataset.channels]
     if missing:
         raise ArtifactError(f"dataset {dataset.path} lacks channel(s) {', '.join(missing)}")
     rate = dataset.sample_rate

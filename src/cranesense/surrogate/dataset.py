@@ -107,13 +107,17 @@ def _read_json(path: Path) -> dict[str, Any]:
     return data
 
 
-def _read_table(path: Path, columns: list[str] | None) -> pa.Table:
+def _schema(path: Path) -> pa.Schema:
     if not path.is_file():
         raise DatasetError(f"{path.parent}: missing {path.name}")
     try:
-        schema = pq.read_schema(path)
+        return pq.read_schema(path)
     except (OSError, pa.ArrowException) as exc:
         raise DatasetError(f"{path}: not a readable Parquet file ({exc})") from None
+
+
+def _read_table(path: Path, columns: list[str] | None) -> pa.Table:
+    schema = _schema(path)
     if columns is not None:
         missing = [c for c in columns if c not in schema.names]
         if missing:
@@ -125,7 +129,10 @@ def _read_table(path: Path, columns: list[str] | None) -> pa.Table:
 
 
 def read_dataset(
-    path: str | Path, channels: tuple[str, ...] | list[str], allow_incomplete: bool = False
+    path: str | Path,
+    channels: tuple[str, ...] | list[str],
+    allow_incomplete: bool = False,
+    optional: tuple[str, ...] | list[str] = (),
 ) -> Dataset:
     """Read the runs of a dataset folder, keeping only ``channels`` of the time series.
 
@@ -137,6 +144,9 @@ def read_dataset(
         Time-series columns to load (besides ``run`` and ``time``).
     allow_incomplete
         Accept a manifest with ``"complete": false`` (a design still running).
+    optional
+        Columns loaded too where the dataset has them (the portal's corner loads, which a
+        dataset of a crane without a portal, or an older one, lacks).
 
     Raises
     ------
@@ -158,6 +168,9 @@ def read_dataset(
     # the design's own fingerprint names its content; a hand-made dataset has its file hash
     fingerprint = str(manifest.get("fingerprint") or hashlib.sha256(mpath.read_bytes()).hexdigest())
 
+    if optional:
+        present = set(_schema(folder / "timeseries.parquet").names)
+        channels = (*channels, *(c for c in optional if c in present))
     channels = tuple(dict.fromkeys(channels))
     ts = _read_table(folder / "timeseries.parquet", ["run", "time", *channels])
     run_col = ts.column("run").to_numpy().astype(np.int64)

@@ -2,7 +2,11 @@
 
 R^2 on the wheel loads is computed over all samples of the runs scored, so it also credits the
 network for knowing the static load of each payload; ``r2_dynamic`` scores only the change from
-the run's nominal load, which is what the safety criteria look at.
+the run's nominal load, which is what the safety criteria look at. A model with the portal's
+corner loads is scored on them the same way, its ``r2_dynamic`` (and errors relative to
+nominal) taken from the run's first sample: the crane at rest with the trolley at its start,
+whose static corner loads the dataset does not list. The pooled figures stay those of the six
+trolley outputs; ``pooled["corners"]`` sums up the corners.
 """
 
 from __future__ import annotations
@@ -14,6 +18,7 @@ import numpy as np
 
 from cranesense.surrogate.dataset import Dataset
 from cranesense.surrogate.features import (
+    CORNER_OUTPUTS,
     DEFAULT_LIFT_TOLERANCE,
     EVENT_OUTPUTS,
     OUTPUTS,
@@ -40,7 +45,7 @@ def _basic(y: np.ndarray, p: np.ndarray) -> dict[str, float]:
 
 @dataclass
 class RunTrace:
-    """One scored run, for plots: time, actual, prediction and the MC band ``(T, 6)``."""
+    """One scored run, for plots: time, actual, prediction and the MC band ``(T, outputs)``."""
 
     run: int
     time: np.ndarray
@@ -49,6 +54,7 @@ class RunTrace:
     lower: np.ndarray | None
     upper: np.ndarray | None
     score: float
+    outputs: tuple[str, ...] = OUTPUTS
 
 
 @dataclass
@@ -94,20 +100,25 @@ def evaluate(
     """
     runs = model.split_.test if runs is None else np.asarray(runs, dtype=np.int64)
     xs = dataset.arrays(model.features_, runs)
-    ys = dataset.arrays(OUTPUTS, runs)
+    names = tuple(model.outputs_)
+    ys = dataset.arrays(names, runs)
     ps = model.predict(xs)
     bands = model.predict_interval(xs, mc_samples, level, seed) if mc_samples > 0 else None
     nominal = dataset.nominal[dataset.index(runs)]
     y_all, p_all = np.concatenate(ys), np.concatenate(ps)
     outputs: dict[str, dict[str, Any]] = {}
-    for j, name in enumerate(OUTPUTS):
+    for j, name in enumerate(names):
         m: dict[str, Any] = _basic(y_all[:, j], p_all[:, j])
         m["r2"] = None if name in EVENT_OUTPUTS else r2_score(y_all[:, j], p_all[:, j])
-        if name in WHEEL_OUTPUTS:
-            d_y = np.concatenate([y[:, j] - n[j] for y, n in zip(ys, nominal, strict=True)])
-            d_p = np.concatenate([p[:, j] - n[j] for p, n in zip(ps, nominal, strict=True)])
+        if name in WHEEL_OUTPUTS or name in CORNER_OUTPUTS:
+            if name in WHEEL_OUTPUTS:
+                base = [float(n[j]) for n in nominal]
+            else:
+                base = [float(y[0, j]) for y in ys]
+            d_y = np.concatenate([y[:, j] - n for y, n in zip(ys, base, strict=True)])
+            d_p = np.concatenate([p[:, j] - n for p, n in zip(ps, base, strict=True)])
             rel = np.concatenate(
-                [(p[:, j] - y[:, j]) / n[j] for y, p, n in zip(ys, ps, nominal, strict=True)]
+                [(p[:, j] - y[:, j]) / n for y, p, n in zip(ys, ps, base, strict=True)]
             )
             m["r2_dynamic"] = r2_score(d_y, d_p)
             m["rmse_rel_nominal"] = float(np.sqrt(np.mean(rel**2)))
@@ -125,19 +136,29 @@ def evaluate(
     scaler = model.output_scaler_
     ys_s = scaler.transform(y_all)
     ps_s = scaler.transform(p_all)
-    cols = [j for j, n in enumerate(OUTPUTS) if n not in EVENT_OUTPUTS]
+    # pooled over the six trolley outputs, comparable with a model without the corners
+    cols = [j for j, n in enumerate(names) if n in OUTPUTS and n not in EVENT_OUTPUTS]
+    err_s = ys_s[:, : len(OUTPUTS)] - ps_s[:, : len(OUTPUTS)]
     sse = float(((ys_s[:, cols] - ps_s[:, cols]) ** 2).sum())
     sst = float(((ys_s[:, cols] - ys_s[:, cols].mean(axis=0)) ** 2).sum())
     pooled: dict[str, Any] = {
         "r2": 1.0 - sse / sst if sst > 0 else float("nan"),
-        "r2_mean": float(np.nanmean([outputs[OUTPUTS[j]]["r2"] for j in cols])),
-        "rmse": float(np.sqrt(np.mean((ys_s - ps_s) ** 2))),
-        "max_error": float(np.max(np.abs(ys_s - ps_s))),
+        "r2_mean": float(np.nanmean([outputs[names[j]]["r2"] for j in cols])),
+        "rmse": float(np.sqrt(np.mean(err_s**2))),
+        "max_error": float(np.max(np.abs(err_s))),
         "units": "training range (min-max scaled)",
     }
     if bands is not None:
         pooled["coverage"] = float(np.mean([outputs[n]["coverage"] for n in OUTPUTS]))
         pooled["coverage_level"] = level
+    corners = [n for n in CORNER_OUTPUTS if n in outputs]
+    if corners:
+        r2s = [outputs[n]["r2"] for n in corners]
+        pooled["corners"] = {
+            "r2_min": float(np.min(r2s)),
+            "r2_mean": float(np.mean(r2s)),
+            "r2_dynamic_min": float(np.min([outputs[n]["r2_dynamic"] for n in corners])),
+        }
 
     tol = dataset.safety_value("vertical_lift_tolerance", DEFAULT_LIFT_TOLERANCE)
     events = _lift_events(ys, ps, runs, nominal, tol)
@@ -162,6 +183,7 @@ def evaluate(
             band[1],
             band[2],
             float(score[k]),
+            names,
         )
     return Evaluation(scope, [int(r) for r in runs], outputs, pooled, events, traces)
 
@@ -185,7 +207,7 @@ def _lift_events(
     ``tolerance``. Predicted: a predicted wheel load falls to ``margin`` of its nominal value (a
     regression does not land on exactly zero) or the predicted lift exceeds ``tolerance``.
     """
-    j = OUTPUTS.index("vertical_lift")
+    j = OUTPUTS.index("vertical_lift")  # the six trolley outputs come first in every model
     actual = np.array(
         [float(y[:, :4].min()) <= 0.0 or float(y[:, j].max()) > tolerance for y in ys]
     )

@@ -21,6 +21,19 @@ OUTPUTS: tuple[str, ...] = (
 """The six safety outputs, in the network's output order (SI: N, N, N, N, m, m)."""
 
 WHEEL_OUTPUTS: tuple[str, ...] = OUTPUTS[:4]
+CORNER_OUTPUTS: tuple[str, ...] = (
+    "gantry_load_A1",
+    "gantry_load_A2",
+    "gantry_load_B1",
+    "gantry_load_B2",
+)
+"""The portal's four corner loads [N]: learnt after :data:`OUTPUTS` where a dataset has them."""
+OUTPUT_SETS: dict[str, tuple[str, ...]] = {
+    "trolley": OUTPUTS,
+    "portal": (*OUTPUTS, *CORNER_OUTPUTS),
+}
+"""The output lists a model may have, by name; ``"auto"`` picks ``portal`` for a dataset with
+the corner loads, else ``trolley``."""
 EVENT_OUTPUTS: tuple[str, ...] = ("vertical_lift",)
 """Outputs that are zero most of the time: scored by RMSE and lift-off detection, not R^2."""
 DEFAULT_LIFT_TOLERANCE = 5e-4
@@ -44,6 +57,23 @@ FEATURE_SETS: dict[str, tuple[str, ...]] = {
     ),
     # paper Table 4's "three input features": what the design of experiments varies
     "doe3": ("trolley_torque", "payload_mass", "wind_speed"),
+    # Table 1 and the trolley's measured position (protocol channel ``trolley_x``, m from
+    # mid-span): the corner loads shift with it by P e / span, which no Table 1 input tells
+    "table1x": (
+        "wind_speed",
+        "payload_mass",
+        "trolley_torque",
+        "gantry_torque",
+        "hoist_torque",
+        "hoist_speed",
+        "trolley_speed",
+        "gantry_speed",
+        "theta",
+        "phi",
+        "rope_length",
+        "wind_direction",
+        "trolley_x",
+    ),
 }
 
 ANGLES: frozenset[str] = frozenset({"wind_direction"})
@@ -68,6 +98,23 @@ def resolve_features(features: str | tuple[str, ...] | list[str]) -> tuple[str, 
     if not names or len(set(names)) != len(names):
         raise ValueError(f"a feature list needs distinct channel names, got {list(names)}")
     return names
+
+
+def resolve_outputs(outputs: str, available: tuple[str, ...] | list[str]) -> tuple[str, ...]:
+    """An output-set name -> the output channels, given the dataset's ``available`` channels.
+
+    Raises
+    ------
+    ValueError
+        For an unknown name, or ``"portal"`` on a dataset without the corner loads.
+    """
+    if outputs == "auto":
+        return OUTPUT_SETS["portal" if set(CORNER_OUTPUTS) <= set(available) else "trolley"]
+    if outputs not in OUTPUT_SETS:
+        raise ValueError(
+            f"unknown output set {outputs!r}; choose auto or one of {', '.join(OUTPUT_SETS)}"
+        )
+    return OUTPUT_SETS[outputs]
 
 
 def encoded_names(features: tuple[str, ...]) -> tuple[str, ...]:

@@ -11,18 +11,21 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from cranesense.surrogate.evaluation import RunTrace
-from cranesense.surrogate.features import OUTPUTS
 
 _UNITS = {"lateral_offset": ("mm", 1e3), "vertical_lift": ("mm", 1e3)}
 
 
 def trace_figure(trace: RunTrace, title: str, level: float = 0.95) -> Figure:
-    """Six panels: each output's actual and predicted series, and the MC-dropout band."""
-    fig = Figure(figsize=(11, 8.5), layout="constrained")
+    """A panel per output (six, ten with the corner loads): actual and predicted series, and
+    the MC-dropout band."""
+    rows = (len(trace.outputs) + 1) // 2
+    fig = Figure(figsize=(11, 2.8 * rows + 0.5), layout="constrained")
     FigureCanvasAgg(fig)
-    axes = fig.subplots(3, 2, sharex=True).ravel()
+    axes = fig.subplots(rows, 2, sharex=True).ravel()
     t = trace.time
-    for j, (ax, name) in enumerate(zip(axes, OUTPUTS, strict=True)):
+    for ax in axes[len(trace.outputs) :]:
+        ax.set_visible(False)
+    for j, (ax, name) in enumerate(zip(axes, trace.outputs, strict=False)):
         unit, k = _UNITS.get(name, ("kN", 1e-3))
         if trace.lower is not None and trace.upper is not None:
             ax.fill_between(
@@ -38,7 +41,7 @@ def trace_figure(trace: RunTrace, title: str, level: float = 0.95) -> Figure:
         ax.plot(t, trace.predicted[:, j] * k, color="#d1495b", lw=1.1, ls="--", label="surrogate")
         ax.set_ylabel(f"{name} [{unit}]")
         ax.grid(alpha=0.3)
-    for ax in axes[-2:]:
+    for ax in axes[len(trace.outputs) - 2 : len(trace.outputs)]:
         ax.set_xlabel("time [s]")
     axes[0].legend(loc="best", fontsize=8)
     fig.suptitle(title)

@@ -33,10 +33,10 @@ from cranesense.surrogate.dataset import Dataset, Split, split_runs
 from cranesense.surrogate.features import (
     DEFAULT_LIFT_TOLERANCE,
     EVENT_OUTPUTS,
-    OUTPUTS,
     encode,
     encoded_names,
     resolve_features,
+    resolve_outputs,
 )
 from cranesense.surrogate.network import PRESETS, Architecture, SurrogateNet
 from cranesense.surrogate.scaler import MinMaxScaler
@@ -113,7 +113,11 @@ class SurrogateRegressor:
     preset
         ``"paper"`` (LSTM 500, dropout 0.5, GRU 250) or ``"fast"`` (64, 0.1, 32).
     features
-        ``"table1"``, ``"doe3"`` or an explicit tuple of dataset channels.
+        ``"table1"``, ``"doe3"``, ``"table1x"`` (Table 1 and ``trolley_x``) or an explicit tuple
+        of dataset channels.
+    outputs
+        ``"auto"`` (the six trolley outputs, and the four corner loads where the dataset has
+        them), ``"trolley"`` or ``"portal"`` (the ten; the dataset must have the corners).
     lstm_size, gru_size, dropout
         Override the preset's sizes.
     max_iter
@@ -148,7 +152,8 @@ class SurrogateRegressor:
     Attributes
     ----------
     features_, inputs_, outputs_ : tuple[str, ...]
-        Dataset channels fed in, the network's encoded input columns, the outputs.
+        Dataset channels fed in, the network's encoded input columns, the outputs (the six of
+        :data:`~cranesense.surrogate.features.OUTPUTS`, then any corner loads).
     arch_ : Architecture
     net_ : SurrogateNet
     input_scaler_, output_scaler_ : MinMaxScaler
@@ -170,6 +175,7 @@ class SurrogateRegressor:
         self,
         preset: str = "fast",
         features: str | tuple[str, ...] = "table1",
+        outputs: str = "auto",
         lstm_size: int | None = None,
         gru_size: int | None = None,
         dropout: float | None = None,
@@ -193,6 +199,7 @@ class SurrogateRegressor:
     ) -> None:
         self.preset = preset
         self.features = features
+        self.outputs = outputs
         self.lstm_size = lstm_size
         self.gru_size = gru_size
         self.dropout = dropout
@@ -254,8 +261,8 @@ class SurrogateRegressor:
         r = self._resolved()
         self.features_ = resolve_features(self.features)
         self.inputs_ = encoded_names(self.features_)
-        self.outputs_ = OUTPUTS
-        missing = [c for c in (*self.features_, *OUTPUTS) if c not in dataset.channels]
+        self.outputs_ = outputs = resolve_outputs(self.outputs, dataset.channels)
+        missing = [c for c in (*self.features_, *outputs) if c not in dataset.channels]
         if missing:
             raise ValueError(f"dataset {dataset.path} lacks channel(s) {', '.join(missing)}")
         self.split_ = split or split_runs(
@@ -266,25 +273,25 @@ class SurrogateRegressor:
         self.dataset_manifest_ = dataset.manifest
         self.sample_rate_ = dataset.sample_rate
         self.arch_ = Architecture(
-            len(self.inputs_), len(OUTPUTS), r["lstm_size"], r["gru_size"], r["dropout"]
+            len(self.inputs_), len(outputs), r["lstm_size"], r["gru_size"], r["dropout"]
         )
 
         x_train = [
             encode(a, self.features_) for a in dataset.arrays(self.features_, self.split_.train)
         ]
-        y_train = dataset.arrays(OUTPUTS, self.split_.train)
+        y_train = dataset.arrays(outputs, self.split_.train)
         self.input_scaler_ = MinMaxScaler().fit(x_train)
         # the lift is micrometres of contact jitter unless a wheel lifts: scale it no finer than
         # the lift-off tolerance, or that noise would dominate the loss
         tol = dataset.safety_value("vertical_lift_tolerance", DEFAULT_LIFT_TOLERANCE)
-        span = [tol if name in EVENT_OUTPUTS else 0.0 for name in OUTPUTS]
+        span = [tol if name in EVENT_OUTPUTS else 0.0 for name in outputs]
         self.output_scaler_ = MinMaxScaler(min_span=span).fit(y_train)
         xt, mt = _pad([self.input_scaler_.transform(a) for a in x_train])
         yt, _ = _pad([self.output_scaler_.transform(a) for a in y_train])
         x_val = [encode(a, self.features_) for a in dataset.arrays(self.features_, self.split_.val)]
         xv, mv = _pad([self.input_scaler_.transform(a) for a in x_val], self.warmup)
         yv, _ = _pad(
-            [self.output_scaler_.transform(a) for a in dataset.arrays(OUTPUTS, self.split_.val)],
+            [self.output_scaler_.transform(a) for a in dataset.arrays(outputs, self.split_.val)],
             self.warmup,
         )
 
@@ -416,8 +423,9 @@ class SurrogateRegressor:
         return [self.input_scaler_.transform(encode(a, self.features_)) for a in runs]
 
     def predict(self, runs: list[np.ndarray], batch_size: int = 32) -> list[np.ndarray]:
-        """Outputs ``(T_r, 6)`` [SI] of each run from its raw inputs ``(T_r, len(features_))``,
-        every run from a zero state after the warm-up (what the streaming step does)."""
+        """Outputs ``(T_r, len(outputs_))`` [SI] of each run from its raw inputs
+        ``(T_r, len(features_))``, every run from a zero state after the warm-up (what the
+        streaming step does)."""
         self._check_fitted()
         xs = self._scaled_inputs(runs)
         out: list[np.ndarray] = []
@@ -437,7 +445,7 @@ class SurrogateRegressor:
     def sample(
         self, runs: list[np.ndarray], n_samples: int = 30, seed: int = 0, batch_size: int = 16
     ) -> list[np.ndarray]:
-        """Monte-Carlo dropout draws ``(n_samples, T_r, 6)`` [SI] of each run."""
+        """Monte-Carlo dropout draws ``(n_samples, T_r, len(outputs_))`` [SI] of each run."""
         self._check_fitted()
         xs = self._scaled_inputs(runs)
         out: list[np.ndarray] = []
