@@ -8,8 +8,9 @@ R^2 on all its held-out runs and on those without such an event ("operation"), a
 among them as ``cranesense train`` splits), scored on its own held-out operation runs.
 
 Run: ``python benchmarks/surrogate_corners.py DATASET_DIR MODEL_DIR [--train-operation 240]
-[--iterations N] [--json]``; e.g. after ``cranesense doe lhs --runs 200 --out /tmp/doe-corners`` and
-``cranesense train /tmp/doe-corners --features table1x --max-time 240 --out /tmp/sur``.
+[--iterations N] [--features SET] [--json]``; e.g. after ``cranesense doe lhs --runs 200 --out
+/tmp/doe-corners`` and ``cranesense train /tmp/doe-corners --features table1x --max-time 240
+--out /tmp/sur``.
 """
 
 from __future__ import annotations
@@ -64,6 +65,7 @@ def main() -> None:
     ap.add_argument(
         "--iterations", type=int, default=5000, help="most iterations (--train-operation)"
     )
+    ap.add_argument("--features", default=None, help="of the operation model [the model's]")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     model = load_model(args.model)
@@ -89,11 +91,12 @@ def main() -> None:
         start = time.perf_counter()
         m2 = SurrogateRegressor(
             preset="fast",
-            features=model.features,
+            features=args.features or model.features,
             max_time=args.train_operation,
             max_iter=args.iterations,
         ).fit(dataset, split=split)
         result["operation_model"] = {
+            "features": list(m2.features_),
             "runs": {
                 "train": int(split.train.size),
                 "val": int(split.val.size),
