@@ -64,3 +64,5 @@ def test_a_model_with_corner_outputs_is_judged_on_its_wheel_loads(tmp_path, cran
     sent = calm["gantry_load_A1"]
     stored = [v["gantry_load_A1"] for v in verdicts[1] if v["verdict"] != "UNKNOWN"]
     assert min(sent) - 1.0 <= min(stored) and max(stored) <= max(sent) + 1.0
+    # and none where it does not: the model's estimate is not stored as a reading
+    assert all(v["gantry_load_A1"] is None for v in verdicts[2]), verdicts[2][-1]

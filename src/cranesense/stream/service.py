@@ -46,7 +46,7 @@ from cranesense.safety.storm_batch import StormJudge, StormResult
 from cranesense.spec import WHEELS, CraneSpec
 from cranesense.store.database import EventRow, SampleRow, SQLiteStore, VerdictRow
 from cranesense.stream import protocol as proto
-from cranesense.stream.portal import PortalJudge, PortalResult
+from cranesense.stream.portal import CORNER_CHANNELS, PortalJudge, PortalResult
 from cranesense.stream.session import Session
 from cranesense.stream.sockets import bind_udp
 from cranesense.stream.sockets import dumps as _dumps
@@ -514,8 +514,12 @@ class CraneService:
             [bool(a[0] and a[0].get("stop_recommended")) for a in advised],
         )
         finite = np.isfinite(y).all(axis=1).tolist()
-        outputs = self.estimator.outputs
-        for i, (cid, row) in enumerate(zip(ready, y.tolist(), strict=True)):
+        # a model's corner loads are not the measured ones the portal judges and stores under
+        # these names: a crane without load cells gets none rather than an estimate as a reading
+        shown = [k for k, name in enumerate(self.estimator.outputs) if name not in CORNER_CHANNELS]
+        outputs = [self.estimator.outputs[k] for k in shown]
+        shown_y = y[:, shown] if len(shown) < y.shape[1] else y
+        for i, (cid, row) in enumerate(zip(ready, shown_y.tolist(), strict=True)):
             verdict, criteria, reasons = judged[i]
             if not finite[i]:
                 verdict, criteria = Verdict.UNKNOWN, ("model_failed",)
