@@ -45,7 +45,7 @@ class Session:
     stale: bool = False
     model_version: int | None = None
     fusion: dict | None = None
-    readings: dict[str, deque[tuple[float, float]]] = field(default_factory=dict)
+    readings: list[tuple[float, dict[str, float]]] = field(default_factory=list)
     steps: list[tuple[float, dict[str, float]]] = field(default_factory=list)
     _seen: deque[int] = field(default_factory=deque)
     _seen_set: set[int] = field(default_factory=set)
@@ -73,12 +73,8 @@ class Session:
         self.newest = sequence
         self.sensor_time = sensor_time
         self.values.update(values)
-        if self.keep_readings:
-            for name, v in values.items():
-                held = self.readings.get(name)
-                if held is None:
-                    held = self.readings[name] = deque()
-                held.append((sensor_time, v))
+        if self.keep_readings:  # whole samples: split per channel when taken, once a step
+            self.readings.append((sensor_time, values))
         return True
 
     def step_due(self, sensor_time: float, period: float) -> bool:
@@ -109,14 +105,25 @@ class Session:
 
         Later ones (already received when a step is judged late) stay for the next step.
         """
-        out: dict[str, tuple[float, ...]] = {}
-        for name, held in self.readings.items():
-            taken = []
-            while held and held[0][0] <= until:
-                taken.append(held.popleft()[1])
-            if taken:
-                out[name] = tuple(taken)
-        return out
+        held = self.readings
+        k = 0
+        while k < len(held) and held[k][0] <= until:
+            k += 1
+        if k == 0:
+            return {}
+        taken = held[:k]
+        del held[:k]
+        if k == 1:
+            return {name: (v,) for name, v in taken[0][1].items()}
+        out: dict[str, list[float]] = {}
+        for _, values in taken:
+            for name, v in values.items():
+                got = out.get(name)
+                if got is None:
+                    out[name] = [v]
+                else:
+                    got.append(v)
+        return {name: tuple(v) for name, v in out.items()}
 
     def age(self, now: float) -> float:
         """Seconds since the last valid sample was received."""
