@@ -562,15 +562,7 @@ class CraneService:
             if e.kind == "swapped":
                 self.metrics.swaps.inc()
         est = f.estimate
-        session.fusion = {
-            "model_version": f.model_version,
-            "window_error": float(est.window_error),
-            "drift_detected": f.drift_detected,
-            "retraining": f.retraining,
-            "flags": list(est.flags),
-            "surrogate_wheel_load": dict(zip(WHEELS, map(float, est.surrogate[:4]), strict=True)),
-            "physics_wheel_load": dict(zip(WHEELS, map(float, est.physics), strict=True)),
-        }
+        session.fusion = f  # made JSON when read (_current), not at every step
         inputs = set(self.estimator.features)
         broken = [
             fl for fl in est.flags if fl.split(":")[0] in inputs and fl.endswith(("dead", "stuck"))
@@ -766,6 +758,8 @@ class CraneService:
         v["data_age"] = session.age(self.clock())
         if isinstance(v.get("storm"), StormResult):
             v["storm"] = _storm_json(v["storm"])
+        if isinstance(v.get("fusion"), Fused):
+            v["fusion"] = _fusion_json(v["fusion"])
         return v
 
     def latency_quantiles(self) -> dict[str, float | None]:
@@ -836,6 +830,20 @@ def _with_portal(
         return verdict, criteria, reasons
     verdict = max(verdict, pt.verdict, key=_SEVERITY.__getitem__)
     return verdict, tuple(dict.fromkeys((*criteria, *pt.criteria))), [*reasons, *pt.messages]
+
+
+def _fusion_json(f: Fused) -> dict:
+    """A fused crane's loop state for HTTP."""
+    est = f.estimate
+    return {
+        "model_version": f.model_version,
+        "window_error": float(est.window_error),
+        "drift_detected": f.drift_detected,
+        "retraining": f.retraining,
+        "flags": list(est.flags),
+        "surrogate_wheel_load": dict(zip(WHEELS, map(float, est.surrogate[:4]), strict=True)),
+        "physics_wheel_load": dict(zip(WHEELS, map(float, est.physics), strict=True)),
+    }
 
 
 def _storm_json(storm: StormResult) -> dict:

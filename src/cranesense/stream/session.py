@@ -44,7 +44,7 @@ class Session:
     verdict: dict | None = None
     stale: bool = False
     model_version: int | None = None
-    fusion: dict | None = None
+    fusion: object | None = None  # the fusion loop's last state (the service's Fused)
     readings: list[tuple[float, dict[str, float]]] = field(default_factory=list)
     steps: list[tuple[float, dict[str, float]]] = field(default_factory=list)
     _seen: deque[int] = field(default_factory=deque)
