@@ -15,7 +15,7 @@ import numpy as np
 from numba import njit
 from scipy.integrate import solve_ivp
 
-from cranesense.physics.model import NCHANNEL, NSTATE, evaluate
+from cranesense.physics.model import NCHANNEL, NSTATE, NWORK, evaluate, evaluate_into
 
 Progress = Callable[[float], None]
 
@@ -31,13 +31,17 @@ def rk4_batch(
     n_steps: int,
     record_every: int,
     out: np.ndarray,
+    rec0: int,
+    record_start: bool,
     failed_at: np.ndarray,
 ) -> None:
     """Advance every scenario of a batch by ``n_steps`` from ``t0``, in place in ``y``.
 
-    A sample goes to ``out[b, k]`` after every ``record_every`` steps. A scenario whose
-    state stops being finite gets NaN samples from there on and ``failed_at`` holds the
-    time; scenarios with ``failed_at >= 0`` on entry are skipped.
+    ``out`` is ``(batch, NCHANNEL, samples)``, channels first: the sample after ``k *
+    record_every`` steps goes to ``out[b, :, rec0 + k]``, and with ``record_start`` the state
+    at ``t0`` to ``out[b, :, rec0]``. A scenario whose state stops being finite gets NaN
+    samples from there on and ``failed_at`` holds the time; scenarios with
+    ``failed_at >= 0`` on entry are skipped.
     """
     k1 = np.empty(NSTATE)
     k2 = np.empty(NSTATE)
@@ -45,26 +49,37 @@ def rk4_batch(
     k4 = np.empty(NSTATE)
     tmp = np.empty(NSTATE)
     ch = np.empty(NCHANNEL)
+    work = np.empty(NWORK)
+    n_rec = n_steps // record_every
     for b in range(y.shape[0]):
         if failed_at[b] >= 0.0:
-            out[b, :, :] = np.nan
+            out[b, :, rec0 + 1 : rec0 + 1 + n_rec] = np.nan
             continue
         p = params[b]
         u = inputs[b]
         yb = y[b]
-        rec = 0
+        ob = out[b]
+        if record_start:
+            evaluate_into(t0, yb, p, u, dt_in, k1, ch, True, work)
+            for c in range(NCHANNEL):
+                ob[c, rec0] = ch[c]
+        rec = rec0 + 1
+        # a sample's evaluation gives the next step's first stage (same state and time)
+        have_k1 = False
         for n in range(n_steps):
             t = t0 + n * dt
-            evaluate(t, yb, p, u, dt_in, k1, ch, False)
+            if not have_k1:
+                evaluate_into(t, yb, p, u, dt_in, k1, ch, False, work)
+            have_k1 = False
             for j in range(NSTATE):
                 tmp[j] = yb[j] + 0.5 * dt * k1[j]
-            evaluate(t + 0.5 * dt, tmp, p, u, dt_in, k2, ch, False)
+            evaluate_into(t + 0.5 * dt, tmp, p, u, dt_in, k2, ch, False, work)
             for j in range(NSTATE):
                 tmp[j] = yb[j] + 0.5 * dt * k2[j]
-            evaluate(t + 0.5 * dt, tmp, p, u, dt_in, k3, ch, False)
+            evaluate_into(t + 0.5 * dt, tmp, p, u, dt_in, k3, ch, False, work)
             for j in range(NSTATE):
                 tmp[j] = yb[j] + dt * k3[j]
-            evaluate(t + dt, tmp, p, u, dt_in, k4, ch, False)
+            evaluate_into(t + dt, tmp, p, u, dt_in, k4, ch, False, work)
             finite = True
             for j in range(NSTATE):
                 yb[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
@@ -72,11 +87,13 @@ def rk4_batch(
                     finite = False
             if not finite:
                 failed_at[b] = t + dt
-                out[b, rec:, :] = np.nan
+                ob[:, rec : rec0 + 1 + n_rec] = np.nan
                 break
             if (n + 1) % record_every == 0:
-                evaluate(t + dt, yb, p, u, dt_in, k1, ch, True)
-                out[b, rec, :] = ch
+                evaluate_into(t0 + (n + 1) * dt, yb, p, u, dt_in, k1, ch, True, work)
+                have_k1 = True
+                for c in range(NCHANNEL):
+                    ob[c, rec] = ch[c]
                 rec += 1
 
 
@@ -139,23 +156,21 @@ class RK4:
         dt, every = self.steps(output_rate)
         batch = y0.shape[0]
         n_rec = _n_samples(duration, output_rate)
-        out = np.empty((batch, n_rec + 1, NCHANNEL))
+        # channels first: each channel of a run is then one contiguous row
+        out = np.empty((batch, NCHANNEL, n_rec + 1))
         failed = np.full(batch, -1.0)
-        for b in range(batch):
-            out[b, 0] = _channels(0.0, y0[b], params[b], inputs[b], dt_in)
         y = y0.copy()
+        rk4_batch(y, params, inputs, dt_in, 0.0, dt, 0, every, out, 0, True, failed)
         chunk = max(1, int(10.0 * output_rate))  # about 10 s of simulated time
         done = 0
         while done < n_rec:
             k = min(chunk, n_rec - done)
-            buf = np.empty((batch, k, NCHANNEL))
             t0 = done * every * dt
-            rk4_batch(y, params, inputs, dt_in, t0, dt, k * every, every, buf, failed)
-            out[:, 1 + done : 1 + done + k] = buf
+            rk4_batch(y, params, inputs, dt_in, t0, dt, k * every, every, out, done, False, failed)
             done += k
             if progress is not None:
                 progress(done / n_rec)
-        return out, failed
+        return out.transpose(0, 2, 1), failed
 
 
 @dataclass(frozen=True)

@@ -16,10 +16,12 @@ from numba import njit
 from cranesense.physics.carriage import PIN_SHEAR_TIME, brake_forces, buffer_force
 from cranesense.physics.portal import corner_load, portal_accelerations, stability_margin
 from cranesense.physics.swing import (
-    carriage_inertia,
-    load_velocity,
-    rope_direction,
-    swing_accelerations,
+    CUBIC,
+    carriage_inertia_dir,
+    load_velocity_trig,
+    rope_direction_trig,
+    swing_accelerations_trig,
+    swing_trig,
 )
 from cranesense.physics.trolley import contact_load, dahl_rate, flange_force
 
@@ -201,21 +203,39 @@ _CH_PORTAL = CHANNELS.index("gantry_tilt_x")
 
 
 @njit(cache=True, inline="always")
-def _interp(u: np.ndarray, row: int, t: float, dt_in: float) -> float:
+def _grid(u: np.ndarray, t: float, dt_in: float) -> tuple[int, float, bool]:
+    """Sample index at ``t``, the weight of the next one, and whether ``t`` lies between
+    two samples (otherwise the index is the table's end it is clamped to)."""
     pos = t / dt_in
     last = u.shape[1] - 1
     if pos <= 0.0:
-        return u[row, 0]
+        return 0, 0.0, False
     k = int(pos)
     if k >= last:
-        return u[row, last]
-    frac = pos - k
+        return last, 0.0, False
+    return k, pos - k, True
+
+
+@njit(cache=True, inline="always")
+def _interp(u: np.ndarray, row: int, k: int, frac: float, inside: bool) -> float:
+    if not inside:
+        return u[row, k]
     return u[row, k] * (1.0 - frac) + u[row, k + 1] * frac
 
 
 @njit(cache=True, inline="always")
 def _drag(half_rho_ca: float, relative_speed: float) -> float:
     return half_rho_ca * relative_speed * abs(relative_speed)
+
+
+@njit(cache=True, inline="always")
+def _girder_force(
+    share: float, structure_wind: float, trolley_wind: float, rope_pull: float, inertia: float
+) -> float:
+    """Horizontal force on the portal's girder lump along one axis apart from the frame's own:
+    its share of the wind on the structure, the trolley's wind and the rope's pull, less the
+    inertia the base's or the trolley's acceleration asks (physics/portal.py) [N]."""
+    return share * structure_wind + trolley_wind + rope_pull - inertia
 
 
 @njit(cache=True, inline="always")
@@ -242,6 +262,27 @@ def evaluate(
     with_channels: bool,
 ) -> None:
     """State derivative ``ds`` at time ``t``; output channels into ``ch`` if asked."""
+    evaluate_into(t, s, p, u, dt_in, ds, ch, with_channels, np.empty(NWORK))
+
+
+NWORK = 8
+"""Length of the scratch array :func:`evaluate_into` works in."""
+
+
+@njit(cache=True)
+def evaluate_into(
+    t: float,
+    s: np.ndarray,
+    p: np.ndarray,
+    u: np.ndarray,
+    dt_in: float,
+    ds: np.ndarray,
+    ch: np.ndarray,
+    with_channels: bool,
+    work: np.ndarray,
+) -> None:
+    """:func:`evaluate` with a scratch array of :data:`NWORK` floats from the caller, so that
+    an integrator's inner loop allocates nothing."""
     g = p[GRAV]
     m_t = p[M_T]
     m_p = p[M_P]
@@ -249,27 +290,38 @@ def evaluate(
 
     braked_t = p[BRAKE_T] > 0.0
     braked_g = p[BRAKE_G] > 0.0
+    k_in, frac, inside = _grid(u, t, dt_in)
     # a braked carriage is not driven
     torque = 0.0
     if not braked_t:
-        torque = drive_torque(_interp(u, U_TROLLEY_TORQUE, t, dt_in), s[XD], p[V_MAX])
+        command = _interp(u, U_TROLLEY_TORQUE, k_in, frac, inside)
+        torque = drive_torque(command, s[XD], p[V_MAX])
     gantry_torque = 0.0
     if not braked_g:
-        gantry_torque = drive_torque(_interp(u, U_GANTRY_TORQUE, t, dt_in), s[YD], p[V_MAX_G])
+        command = _interp(u, U_GANTRY_TORQUE, k_in, frac, inside)
+        gantry_torque = drive_torque(command, s[YD], p[V_MAX_G])
     l = s[L]
-    l_d = _interp(u, U_HOIST_SPEED, t, dt_in)
-    l_dd = _interp(u, U_HOIST_ACCEL, t, dt_in)
+    l_d = _interp(u, U_HOIST_SPEED, k_in, frac, inside)
+    l_dd = _interp(u, U_HOIST_ACCEL, k_in, frac, inside)
     if l <= p[L_MIN] and l_d < 0.0:
         # the load is at the sheave: the hoist stops
         l_d = 0.0
         l_dd = 0.0
-    wind_ref = _interp(u, U_WIND, t, dt_in)
+    wind_ref = _interp(u, U_WIND, k_in, frac, inside)
     wind = wind_ref * p[WFACTOR]
     wx = wind * p[WCOS]
     wy = wind * p[WSIN]
+    # the swing angles' sines and cosines, once: exact for the load's velocity, and as the
+    # swing variant takes them for the rope's direction and the swing equations
+    th, ph = s[TH], s[PH]
+    sin_th, cos_th, sin_ph, cos_ph = math.sin(th), math.cos(th), math.sin(ph), math.cos(ph)
+    if variant == CUBIC:
+        s_th, c_th, s_ph, c_ph = swing_trig(th, ph, variant)
+    else:
+        s_th, c_th, s_ph, c_ph = sin_th, cos_th, sin_ph, cos_ph
 
     # wheel-rail contacts
-    loads = np.empty(4)
+    loads = work
     sum_n = 0.0
     sum_braked = 0.0
     traction = 0.0
@@ -292,7 +344,9 @@ def evaluate(
     # wind on trolley, load and gantry, relative to each body
     f_tx = _drag(p[HALF_RHO] * p[CA_TX], wx - s[XD])
     f_ty = _drag(p[HALF_RHO] * p[CA_TY], wy - s[YD])
-    vpx, vpy, _ = load_velocity(s[XD], s[YD], s[TH], s[THD], s[PH], s[PHD], l, l_d)
+    vpx, vpy, _ = load_velocity_trig(
+        s[XD], s[YD], sin_th, cos_th, s[THD], sin_ph, cos_ph, s[PHD], l, l_d
+    )
     f_px = _drag(p[HALF_RHO] * p[CA_PX], wx - vpx)
     f_py = _drag(p[HALF_RHO] * p[CA_PY], wy - vpy)
     f_gy = _drag(p[HALF_RHO] * p[CA_GY], wind_ref * p[WF_GY] * p[WSIN] - s[YD])
@@ -312,6 +366,7 @@ def evaluate(
     fy = g_traction + g_rolling + f_gy + f_ty + f_buf_g
 
     # brakes (the trolley's hold follows its braked wheels' loads), rail clamps, storm pin
+    ex, ey, ez = rope_direction_trig(th, ph, s_th, c_th, s_ph, c_ph, variant)
     hold_t = p[MU_HOLD_T] * sum_braked if braked_t else 0.0
     slide_t = p[MU_SLIDE_T] * sum_braked if braked_t else 0.0
     hold_g = p[HOLD_G] + max(s[PIN], 0.0) * p[PIN_F]
@@ -319,22 +374,23 @@ def evaluate(
     f_brake_g = 0.0
     pin_rate = 0.0
     if hold_t > 0.0 or hold_g > 0.0:
-        x0_dd, y0_dd, _, _, _ = swing_accelerations(
-            s[TH], s[THD], s[PH], s[PHD], l, l_d, l_dd, m_p, g,
+        x0_dd, y0_dd, _, _, _ = swing_accelerations_trig(
+            th, s[THD], ph, s[PHD], l, l_d, l_dd, m_p, g,
             f_px, f_py, 0.0, m_t, m_t + p[M_G], fx, fy, True, True, variant,
+            s_th, c_th, s_ph, c_ph,
         )  # fmt: skip
-        a11, a12, a22 = carriage_inertia(s[TH], s[PH], m_p, m_t, m_t + p[M_G], variant)
+        a11, a12, a22 = carriage_inertia_dir(ex, ey, m_p, m_t, m_t + p[M_G], variant)
         f_brake_t, f_brake_g, _, slip_g = brake_forces(
             x0_dd, y0_dd, s[XD], s[YD], a11, a12, a22, hold_t, slide_t, hold_g, p[SLIDE_G]
         )
         if slip_g and s[PIN] > 0.0:
             pin_rate = -1.0 / PIN_SHEAR_TIME  # the load has reached the pin's design force
 
-    x_dd, y_dd, th_dd, ph_dd, tension = swing_accelerations(
-        s[TH], s[THD], s[PH], s[PHD], l, l_d, l_dd, m_p, g,
+    x_dd, y_dd, th_dd, ph_dd, tension = swing_accelerations_trig(
+        th, s[THD], ph, s[PHD], l, l_d, l_dd, m_p, g,
         f_px, f_py, 0.0, m_t, m_t + p[M_G], fx + f_brake_t, fy + f_brake_g, True, True, variant,
+        s_th, c_th, s_ph, c_ph,
     )  # fmt: skip
-    ex, ey, ez = rope_direction(s[TH], s[PH], variant)
 
     # rail forces on the trolley body. They act at rail level while the inertia sits at the
     # centre of mass, HC higher: the body pitches and rolls about the rail contacts. Along
@@ -393,25 +449,20 @@ def evaluate(
             mx_t += (s[X] + p[WX0 + i]) * loads[i]
             my_t += p[WY0 + i] * loads[i]
         f_gx = _drag(p[HALF_RHO] * p[CA_GX], wind_ref * p[WF_GX] * p[WCOS])
-        w_dd, tx_dd, ty_dd, ux_dd, uy_dd = portal_accelerations(
+        # the trolley moves along the girder (x), the whole lump with the base along y
+        girder_x = _girder_force(p[SHARE_GX], f_gx, f_tx, tension * ex, m_t * x_dd)
+        girder_y = _girder_force(p[SHARE_GY], f_gy, f_ty, tension * ey, p[M_SW] * y_dd)
+        acc = portal_accelerations(
             s[GW], s[GWD], s[GTX], s[GTXD], s[GTY], s[GTYD],
             s[GUX], s[GUXD], s[GUY], s[GUYD],
             p[HALF_SPAN], p[HALF_BASE], p[K_C], p[C_C], p[M_G], p[I_GX], p[I_GY], p[H_RAIL],
             p[K_SX], p[C_SX], p[K_SY], p[C_SY], p[M_SW], g, v_sum, mx_t, my_t,
-            p[SHARE_GX] * f_gx + f_tx + tension * ex - m_t * x_dd,
-            p[SHARE_GY] * f_gy + f_ty + tension * ey - p[M_SW] * y_dd,
-            p[HB_G] * f_buf_g,
+            girder_x, girder_y, p[HB_G] * f_buf_g,
         )  # fmt: skip
-        ds[GW] = s[GWD]
-        ds[GWD] = w_dd
-        ds[GTX] = s[GTXD]
-        ds[GTXD] = tx_dd
-        ds[GTY] = s[GTYD]
-        ds[GTYD] = ty_dd
-        ds[GUX] = s[GUXD]
-        ds[GUXD] = ux_dd
-        ds[GUY] = s[GUYD]
-        ds[GUYD] = uy_dd
+        # five (coordinate, rate) pairs: heave, the two tilts, the two sways
+        for j in range(5):
+            ds[GW + 2 * j] = s[GW + 2 * j + 1]
+            ds[GW + 2 * j + 1] = acc[j]
     else:
         for j in range(GW, GUYD + 1):
             ds[j] = 0.0
@@ -457,7 +508,7 @@ def evaluate(
         ch[34] = f_brake_g
         ch[35] = max(s[PIN], 0.0)
         if portal:
-            corners = np.empty(4)
+            corners = work[4:8]
             for i in range(4):
                 corners[i], z = corner_load(
                     i, s[GW], s[GWD], s[GTX], s[GTXD], s[GTY], s[GTYD],

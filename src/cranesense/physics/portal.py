@@ -126,18 +126,22 @@ def portal_accelerations(
         q_w += n
         q_x -= (half_span if i >= 2 else -half_span) * n
         q_y -= (half_base if i % 2 == 1 else -half_base) * n
-    # the frame's elastic force: back on the girder lump, forward on the base at its height
-    elastic_x = k_sx * sway_x + c_sx * sway_x_d
-    elastic_y = k_sy * sway_y + c_sy * sway_y_d
+    elastic_x, sway_x_dd = sway_mode(sway_x, sway_x_d, k_sx, c_sx, sway_mass, girder_force_x)
+    elastic_y, sway_y_dd = sway_mode(sway_y, sway_y_d, k_sy, c_sy, sway_mass, girder_force_y)
     q_x += girder_height * elastic_x
     q_y += girder_height * elastic_y
-    return (
-        q_w / mass,
-        q_x / inertia_x,
-        q_y / inertia_y,
-        (girder_force_x - elastic_x) / sway_mass,
-        (girder_force_y - elastic_y) / sway_mass,
-    )
+    return q_w / mass, q_x / inertia_x, q_y / inertia_y, sway_x_dd, sway_y_dd
+
+
+@njit(cache=True, inline="always")
+def sway_mode(
+    sway: float, sway_d: float, k: float, c: float, sway_mass: float, girder_force: float
+) -> tuple[float, float]:
+    """One sway mode along one axis: the frame's elastic force [N] (back on the girder lump,
+    forward on the base at the girder's height) and the lump's acceleration relative to the
+    base [m/s^2] under ``girder_force`` (see :func:`portal_accelerations`)."""
+    elastic = k * sway + c * sway_d
+    return elastic, (girder_force - elastic) / sway_mass
 
 
 @njit(cache=True, inline="always")

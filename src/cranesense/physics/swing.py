@@ -39,18 +39,39 @@ def _sin_cos(angle: float, variant: int) -> tuple[float, float]:
     return math.sin(angle), math.cos(angle)
 
 
+@njit(cache=True, inline="always")
+def swing_trig(th: float, ph: float, variant: int) -> tuple[float, float, float, float]:
+    """``sin th, cos th, sin ph, cos ph`` as ``variant`` takes them (``LINEAR`` uses none).
+
+    The functions below that take these four do so to share them within one evaluation of
+    the model; each has a form that takes the angles instead.
+    """
+    s_th, c_th = _sin_cos(th, variant)
+    s_ph, c_ph = _sin_cos(ph, variant)
+    return s_th, c_th, s_ph, c_ph
+
+
+@njit(cache=True, inline="always")
+def rope_direction_trig(
+    th: float, ph: float, s_th: float, c_th: float, s_ph: float, c_ph: float, variant: int
+) -> tuple[float, float, float]:
+    """:func:`rope_direction` from the angles' :func:`swing_trig`."""
+    if variant == LINEAR:
+        return th, ph, -1.0
+    return s_th * c_ph, s_ph, -c_th * c_ph
+
+
 @njit(cache=True)
 def rope_direction(th: float, ph: float, variant: int) -> tuple[float, float, float]:
     """Unit vector from the sheave to the load (the pull of the rope on the trolley)."""
     if variant == LINEAR:
         return th, ph, -1.0
-    s_th, c_th = _sin_cos(th, variant)
-    s_ph, c_ph = _sin_cos(ph, variant)
-    return s_th * c_ph, s_ph, -c_th * c_ph
+    s_th, c_th, s_ph, c_ph = swing_trig(th, ph, variant)
+    return rope_direction_trig(th, ph, s_th, c_th, s_ph, c_ph, variant)
 
 
 @njit(cache=True)
-def swing_accelerations(
+def swing_accelerations_trig(
     th: float,
     th_d: float,
     ph: float,
@@ -70,33 +91,13 @@ def swing_accelerations(
     x_free: bool,
     y_free: bool,
     variant: int,
+    s_th: float,
+    c_th: float,
+    s_ph: float,
+    c_ph: float,
 ) -> tuple[float, float, float, float, float]:
-    """Carriage and swing accelerations and the rope tension.
-
-    Parameters
-    ----------
-    th, th_d, ph, ph_d
-        Swing angles and rates.
-    l, l_d, l_dd
-        Rope length, rate (positive pays out) and its rate of change.
-    m, g
-        Load mass and gravity.
-    fpx, fpy, fpz
-        External force on the load other than gravity (wind).
-    trolley_mass, lateral_mass
-        Mass moving along ``x`` (trolley) and along ``y`` (trolley and gantry).
-    fx, fy
-        External forces on the carriages along ``x`` and ``y`` (drive, resistance, wind).
-    x_free, y_free
-        False where a brake holds that carriage (its acceleration is then zero).
-    variant
-        ``EXACT``, ``LINEAR`` or ``CUBIC``.
-
-    Returns
-    -------
-    x_dd, y_dd, th_dd, ph_dd, tension
-    """
-    ex, ey, ez = rope_direction(th, ph, variant)
+    """:func:`swing_accelerations` from the angles' :func:`swing_trig`."""
+    ex, ey, ez = rope_direction_trig(th, ph, s_th, c_th, s_ph, c_ph, variant)
     if variant == LINEAR:
         # small-angle tension: the load's weight plus its vertical inertia
         t0 = m * (g - l_dd) - fpz
@@ -106,8 +107,6 @@ def swing_accelerations(
         tx = 0.0
         ty = 0.0
     else:
-        s_th, c_th = _sin_cos(th, variant)
-        s_ph, c_ph = _sin_cos(ph, variant)
         # tension with the carriage accelerations taken out: T = t0 - m (x'' ex + y'' ey)
         t0 = m * (g * c_th * c_ph - l_dd + l * (c_ph * c_ph * th_d * th_d + ph_d * ph_d)) + (
             fpx * ex + fpy * ey + fpz * ez
@@ -157,15 +156,77 @@ def swing_accelerations(
     return x_dd, y_dd, th_dd, ph_dd, tension
 
 
+@njit(cache=True)
+def swing_accelerations(
+    th: float,
+    th_d: float,
+    ph: float,
+    ph_d: float,
+    l: float,
+    l_d: float,
+    l_dd: float,
+    m: float,
+    g: float,
+    fpx: float,
+    fpy: float,
+    fpz: float,
+    trolley_mass: float,
+    lateral_mass: float,
+    fx: float,
+    fy: float,
+    x_free: bool,
+    y_free: bool,
+    variant: int,
+) -> tuple[float, float, float, float, float]:
+    """Carriage and swing accelerations and the rope tension.
+
+    Parameters
+    ----------
+    th, th_d, ph, ph_d
+        Swing angles and rates.
+    l, l_d, l_dd
+        Rope length, rate (positive pays out) and its rate of change.
+    m, g
+        Load mass and gravity.
+    fpx, fpy, fpz
+        External force on the load other than gravity (wind).
+    trolley_mass, lateral_mass
+        Mass moving along ``x`` (trolley) and along ``y`` (trolley and gantry).
+    fx, fy
+        External forces on the carriages along ``x`` and ``y`` (drive, resistance, wind).
+    x_free, y_free
+        False where a brake holds that carriage (its acceleration is then zero).
+    variant
+        ``EXACT``, ``LINEAR`` or ``CUBIC``.
+
+    Returns
+    -------
+    x_dd, y_dd, th_dd, ph_dd, tension
+    """
+    s_th, c_th, s_ph, c_ph = swing_trig(th, ph, variant)
+    return swing_accelerations_trig(
+        th, th_d, ph, ph_d, l, l_d, l_dd, m, g, fpx, fpy, fpz, trolley_mass, lateral_mass,
+        fx, fy, x_free, y_free, variant, s_th, c_th, s_ph, c_ph,
+    )  # fmt: skip
+
+
 @njit(cache=True, inline="always")
 def carriage_inertia(
     th: float, ph: float, m: float, trolley_mass: float, lateral_mass: float, variant: int
 ) -> tuple[float, float, float]:
     """The carriages' coupled inertia ``a11, a12, a22`` of :func:`swing_accelerations` [kg]:
     a force ``(Fx, Fy)`` on the carriages changes their accelerations by ``A^-1 (Fx, Fy)``."""
+    ex, ey, _ = rope_direction(th, ph, variant)
+    return carriage_inertia_dir(ex, ey, m, trolley_mass, lateral_mass, variant)
+
+
+@njit(cache=True, inline="always")
+def carriage_inertia_dir(
+    ex: float, ey: float, m: float, trolley_mass: float, lateral_mass: float, variant: int
+) -> tuple[float, float, float]:
+    """:func:`carriage_inertia` from the rope's direction (:func:`rope_direction`)."""
     if variant == LINEAR:
         return trolley_mass, 0.0, lateral_mass
-    ex, ey, _ = rope_direction(th, ph, variant)
     return trolley_mass + m * ex * ex, m * ex * ey, lateral_mass + m * ey * ey
 
 
@@ -174,8 +235,25 @@ def load_velocity(
     x_d: float, y_d: float, th: float, th_d: float, ph: float, ph_d: float, l: float, l_d: float
 ) -> tuple[float, float, float]:
     """Velocity of the load in the inertial frame (exact kinematics)."""
-    s_th, c_th = math.sin(th), math.cos(th)
-    s_ph, c_ph = math.sin(ph), math.cos(ph)
+    return load_velocity_trig(
+        x_d, y_d, math.sin(th), math.cos(th), th_d, math.sin(ph), math.cos(ph), ph_d, l, l_d
+    )
+
+
+@njit(cache=True, inline="always")
+def load_velocity_trig(
+    x_d: float,
+    y_d: float,
+    s_th: float,
+    c_th: float,
+    th_d: float,
+    s_ph: float,
+    c_ph: float,
+    ph_d: float,
+    l: float,
+    l_d: float,
+) -> tuple[float, float, float]:
+    """:func:`load_velocity` from the exact sines and cosines of the swing angles."""
     vx = x_d + l_d * s_th * c_ph + l * (c_th * c_ph * th_d - s_th * s_ph * ph_d)
     vy = y_d + l_d * s_ph + l * c_ph * ph_d
     vz = -l_d * c_th * c_ph + l * (s_th * c_ph * th_d + c_th * s_ph * ph_d)
