@@ -15,7 +15,7 @@ import numpy as np
 from numba import njit
 from scipy.integrate import solve_ivp
 
-from cranesense.physics.model import NCHANNEL, NSTATE, NWORK, evaluate, evaluate_into
+from cranesense.physics.model import NCHANNEL, NSTATE, evaluate, evaluate_into
 
 Progress = Callable[[float], None]
 
@@ -49,7 +49,7 @@ def rk4_batch(
     k4 = np.empty(NSTATE)
     tmp = np.empty(NSTATE)
     ch = np.empty(NCHANNEL)
-    work = np.empty(NWORK)
+    loads = np.empty(4)
     n_rec = n_steps // record_every
     for b in range(y.shape[0]):
         if failed_at[b] >= 0.0:
@@ -60,26 +60,27 @@ def rk4_batch(
         yb = y[b]
         ob = out[b]
         if record_start:
-            evaluate_into(t0, yb, p, u, dt_in, k1, ch, True, work)
+            evaluate_into(t0, yb, p, u, dt_in, k1, ch, True, loads)
             for c in range(NCHANNEL):
                 ob[c, rec0] = ch[c]
         rec = rec0 + 1
-        # a sample's evaluation gives the next step's first stage (same state and time)
+        # a sample's evaluation gives the next step's first stage where it is at the same time
+        # (t + dt and t0 + (n + 1) dt may differ in the last bit)
         have_k1 = False
         for n in range(n_steps):
             t = t0 + n * dt
             if not have_k1:
-                evaluate_into(t, yb, p, u, dt_in, k1, ch, False, work)
+                evaluate_into(t, yb, p, u, dt_in, k1, ch, False, loads)
             have_k1 = False
             for j in range(NSTATE):
                 tmp[j] = yb[j] + 0.5 * dt * k1[j]
-            evaluate_into(t + 0.5 * dt, tmp, p, u, dt_in, k2, ch, False, work)
+            evaluate_into(t + 0.5 * dt, tmp, p, u, dt_in, k2, ch, False, loads)
             for j in range(NSTATE):
                 tmp[j] = yb[j] + 0.5 * dt * k2[j]
-            evaluate_into(t + 0.5 * dt, tmp, p, u, dt_in, k3, ch, False, work)
+            evaluate_into(t + 0.5 * dt, tmp, p, u, dt_in, k3, ch, False, loads)
             for j in range(NSTATE):
                 tmp[j] = yb[j] + dt * k3[j]
-            evaluate_into(t + dt, tmp, p, u, dt_in, k4, ch, False, work)
+            evaluate_into(t + dt, tmp, p, u, dt_in, k4, ch, False, loads)
             finite = True
             for j in range(NSTATE):
                 yb[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
@@ -90,8 +91,8 @@ def rk4_batch(
                 ob[:, rec : rec0 + 1 + n_rec] = np.nan
                 break
             if (n + 1) % record_every == 0:
-                evaluate_into(t0 + (n + 1) * dt, yb, p, u, dt_in, k1, ch, True, work)
-                have_k1 = True
+                evaluate_into(t + dt, yb, p, u, dt_in, k1, ch, True, loads)
+                have_k1 = t + dt == t0 + (n + 1) * dt
                 for c in range(NCHANNEL):
                     ob[c, rec] = ch[c]
                 rec += 1

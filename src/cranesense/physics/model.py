@@ -203,24 +203,25 @@ _CH_PORTAL = CHANNELS.index("gantry_tilt_x")
 
 
 @njit(cache=True, inline="always")
-def _grid(u: np.ndarray, t: float, dt_in: float) -> tuple[int, float, bool]:
-    """Sample index at ``t``, the weight of the next one, and whether ``t`` lies between
-    two samples (otherwise the index is the table's end it is clamped to)."""
+def _grid(n_in: int, t: float, dt_in: float) -> tuple[int, int, float]:
+    """Indices of the input samples around ``t`` in a table of ``n_in`` and the weight of the
+    second (both the table's end where ``t`` lies outside it)."""
     pos = t / dt_in
-    last = u.shape[1] - 1
+    last = n_in - 1
     if pos <= 0.0:
-        return 0, 0.0, False
+        return 0, 0, -1.0
     k = int(pos)
     if k >= last:
-        return last, 0.0, False
-    return k, pos - k, True
+        return last, last, -1.0
+    return k, k + 1, pos - k
 
 
 @njit(cache=True, inline="always")
-def _interp(u: np.ndarray, row: int, k: int, frac: float, inside: bool) -> float:
-    if not inside:
-        return u[row, k]
-    return u[row, k] * (1.0 - frac) + u[row, k + 1] * frac
+def _lerp(before: float, after: float, frac: float) -> float:
+    """Linear interpolation; a negative ``frac`` (outside the table) takes ``before``."""
+    if frac < 0.0:
+        return before
+    return before * (1.0 - frac) + after * frac
 
 
 @njit(cache=True, inline="always")
@@ -262,14 +263,13 @@ def evaluate(
     with_channels: bool,
 ) -> None:
     """State derivative ``ds`` at time ``t``; output channels into ``ch`` if asked."""
-    evaluate_into(t, s, p, u, dt_in, ds, ch, with_channels, np.empty(NWORK))
+    evaluate_into(t, s, p, u, dt_in, ds, ch, with_channels, np.empty(4))
 
 
-NWORK = 8
-"""Length of the scratch array :func:`evaluate_into` works in."""
-
-
-@njit(cache=True)
+# Without numba's reference counting (_nrt=False): the function creates no array and keeps
+# none of its arguments, and the counts' atomic increments on entry and exit took a third of
+# an integration's time. Arrays created in it would fail to compile, not misbehave.
+@njit(cache=True, _nrt=False)
 def evaluate_into(
     t: float,
     s: np.ndarray,
@@ -279,10 +279,10 @@ def evaluate_into(
     ds: np.ndarray,
     ch: np.ndarray,
     with_channels: bool,
-    work: np.ndarray,
+    loads: np.ndarray,
 ) -> None:
-    """:func:`evaluate` with a scratch array of :data:`NWORK` floats from the caller, so that
-    an integrator's inner loop allocates nothing."""
+    """:func:`evaluate` with room for the four wheel loads from the caller, so that an
+    integrator's inner loop allocates nothing."""
     g = p[GRAV]
     m_t = p[M_T]
     m_p = p[M_P]
@@ -290,24 +290,26 @@ def evaluate_into(
 
     braked_t = p[BRAKE_T] > 0.0
     braked_g = p[BRAKE_G] > 0.0
-    k_in, frac, inside = _grid(u, t, dt_in)
+    # the input table is read in this function only: an array passed on to a helper costs
+    # reference counting in every call
+    k0, k1, frac = _grid(u.shape[1], t, dt_in)
     # a braked carriage is not driven
     torque = 0.0
     if not braked_t:
-        command = _interp(u, U_TROLLEY_TORQUE, k_in, frac, inside)
+        command = _lerp(u[U_TROLLEY_TORQUE, k0], u[U_TROLLEY_TORQUE, k1], frac)
         torque = drive_torque(command, s[XD], p[V_MAX])
     gantry_torque = 0.0
     if not braked_g:
-        command = _interp(u, U_GANTRY_TORQUE, k_in, frac, inside)
+        command = _lerp(u[U_GANTRY_TORQUE, k0], u[U_GANTRY_TORQUE, k1], frac)
         gantry_torque = drive_torque(command, s[YD], p[V_MAX_G])
     l = s[L]
-    l_d = _interp(u, U_HOIST_SPEED, k_in, frac, inside)
-    l_dd = _interp(u, U_HOIST_ACCEL, k_in, frac, inside)
+    l_d = _lerp(u[U_HOIST_SPEED, k0], u[U_HOIST_SPEED, k1], frac)
+    l_dd = _lerp(u[U_HOIST_ACCEL, k0], u[U_HOIST_ACCEL, k1], frac)
     if l <= p[L_MIN] and l_d < 0.0:
         # the load is at the sheave: the hoist stops
         l_d = 0.0
         l_dd = 0.0
-    wind_ref = _interp(u, U_WIND, k_in, frac, inside)
+    wind_ref = _lerp(u[U_WIND, k0], u[U_WIND, k1], frac)
     wind = wind_ref * p[WFACTOR]
     wx = wind * p[WCOS]
     wy = wind * p[WSIN]
@@ -321,7 +323,6 @@ def evaluate_into(
         s_th, c_th, s_ph, c_ph = sin_th, cos_th, sin_ph, cos_ph
 
     # wheel-rail contacts
-    loads = work
     sum_n = 0.0
     sum_braked = 0.0
     traction = 0.0
@@ -508,18 +509,18 @@ def evaluate_into(
         ch[34] = f_brake_g
         ch[35] = max(s[PIN], 0.0)
         if portal:
-            corners = work[4:8]
             for i in range(4):
-                corners[i], z = corner_load(
+                n, z = corner_load(
                     i, s[GW], s[GWD], s[GTX], s[GTXD], s[GTY], s[GTYD],
                     p[HALF_SPAN], p[HALF_BASE], p[K_C], p[C_C],
                 )  # fmt: skip
-                ch[_CH_CORNER + i] = corners[i]
+                ch[_CH_CORNER + i] = n
                 ch[_CH_LIFT + i] = max(z, 0.0)
             ch[_CH_PORTAL] = s[GTX]
             ch[_CH_PORTAL + 1] = s[GTY]
             ch[_CH_PORTAL + 2] = s[GUX]
             ch[_CH_PORTAL + 3] = s[GUY]
+            corners = (ch[_CH_CORNER], ch[_CH_CORNER + 1], ch[_CH_CORNER + 2], ch[_CH_CORNER + 3])
             ch[_CH_PORTAL + 4] = stability_margin(
                 corners, p[HALF_SPAN], p[HALF_BASE], p[M_G] * g, v_sum, mx_t, my_t
             )

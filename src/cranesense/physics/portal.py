@@ -21,7 +21,6 @@ SI units: m, rad, kg, N, N/m, N*m, s.
 
 from __future__ import annotations
 
-import numpy as np
 from numba import njit
 
 from cranesense.physics.trolley import contact_load
@@ -146,7 +145,7 @@ def sway_mode(
 
 @njit(cache=True, inline="always")
 def stability_margin(
-    corners: np.ndarray,
+    corners: tuple[float, float, float, float],
     half_span: float,
     half_base: float,
     weight: float,
