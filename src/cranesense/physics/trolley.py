@@ -108,23 +108,32 @@ def static_wheel_loads(
     s = np.zeros(4) if settlement is None else np.asarray(settlement, dtype=float)
     q_ext = np.array([-vertical_force, pitch_moment, roll_moment])
     jac = np.column_stack([np.ones(4), x, y])
-    best: tuple[float, np.ndarray, np.ndarray] | None = None
-    # four wheels give 15 contact sets: try them all and keep the consistent one of least
-    # potential energy (unique except for a trolley rocking on a diagonal)
-    for mask in range(1, 16):
-        active = np.array([(mask >> i) & 1 == 1 for i in range(4)])
+    tol = 1e-9 * (abs(vertical_force) / k + np.abs(s).max() + 1e-12)
+
+    def equilibrium(active: np.ndarray) -> tuple[float, np.ndarray, np.ndarray] | None:
+        """Energy, loads and position on the wheels ``active``, None where inconsistent."""
         j = jac[active]
         u, *_ = np.linalg.lstsq(k * j.T @ j, q_ext - k * j.T @ s[active], rcond=None)
         compression = -(jac @ u) - s
-        tol = 1e-9 * (abs(vertical_force) / k + np.abs(s).max() + 1e-12)
         if np.any(compression[active] < -tol) or np.any(compression[~active] > tol):
-            continue
+            return None
         residual = jac.T @ (k * np.where(active, compression, 0.0)) + q_ext
         if np.abs(residual).max() > 1e-6 * max(abs(vertical_force), 1.0):
-            continue
+            return None
         energy = 0.5 * k * np.sum(np.maximum(compression, 0.0) ** 2) - q_ext @ u
-        if best is None or energy < best[0] - 1e-9 * abs(energy):
-            best = (energy, np.maximum(k * compression, 0.0) * active, u)
+        return energy, np.maximum(k * compression, 0.0) * active, u
+
+    # the energy is convex: standing on all four wheels, where that holds, is its minimum
+    four = equilibrium(np.ones(4, dtype=bool))
+    if four is not None:
+        return four[1], four[2]
+    best: tuple[float, np.ndarray, np.ndarray] | None = None
+    # otherwise try the 14 other contact sets and keep the consistent one of least potential
+    # energy (unique except for a trolley rocking on a diagonal)
+    for mask in range(1, 15):
+        found = equilibrium(np.array([(mask >> i) & 1 == 1 for i in range(4)]))
+        if found is not None and (best is None or found[0] < best[0] - 1e-9 * abs(found[0])):
+            best = found
     if best is None:
         raise RuntimeError("no static equilibrium on the wheels: the trolley overturns")
     return best[1], best[2]
