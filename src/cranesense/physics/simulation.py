@@ -370,7 +370,8 @@ def simulate_batch(
     Scenarios of different output rates run in separate groups; shorter ones are cut from
     the longest; ``progress`` restarts for each group. A diverged run raises
     :class:`SimulationError` unless ``raise_on_failure`` is false, in which case its channels
-    hold NaN from the failure on.
+    hold NaN from the failure on. With :class:`RK4` the channels are views into one array
+    per group (each channel of a run contiguous), not copies.
     """
     crane = crane if crane is not None else load_crane()
     solver = solver if solver is not None else RK4()
@@ -395,7 +396,9 @@ def simulate_batch(
                 raise SimulationError(
                     f"scenario {sc.name!r} diverged at t = {failed[j]:.3f} s (non-finite state)"
                 )
-            channels = {name: out[j, :n, c].copy() for c, name in enumerate(m.CHANNELS)}
+            channels = {
+                name: np.ascontiguousarray(out[j, :n, c]) for c, name in enumerate(m.CHANNELS)
+            }
             results[i] = RunResult(
                 channels=channels,
                 crane=crane,

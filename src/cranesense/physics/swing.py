@@ -70,7 +70,7 @@ def rope_direction(th: float, ph: float, variant: int) -> tuple[float, float, fl
     return rope_direction_trig(th, ph, s_th, c_th, s_ph, c_ph, variant)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def swing_accelerations_trig(
     th: float,
     th_d: float,
