@@ -13,6 +13,8 @@ import platform
 import time
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+# one core: no BLAS worker threads spinning on the other (set before numpy loads)
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numba
 import numpy as np
