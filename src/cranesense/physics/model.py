@@ -290,8 +290,6 @@ def evaluate_into(
 
     braked_t = p[BRAKE_T] > 0.0
     braked_g = p[BRAKE_G] > 0.0
-    # the input table is read in this function only: an array passed on to a helper costs
-    # reference counting in every call
     k0, k1, frac = _grid(u.shape[1], t, dt_in)
     # a braked carriage is not driven
     torque = 0.0
