@@ -7,7 +7,9 @@
 4. Fuzz: N malformed datagrams interleaved with a valid stream, with an HMAC key: the service
    must stay up, store every valid sample and count every rejection by reason.
 
-Run: ``python benchmarks/bench_service.py --model MODEL_DIR|gaps [--cranes 50] [--seconds 60]``.
+Run: ``python benchmarks/bench_service.py --model MODEL_DIR|gaps [--cranes 50] [--seconds 60]
+[--fusion] [--workers N] [--plant] [--ramp 60,70,...] [--fuzz N]`` (``--ramp ''`` and
+``--fuzz 0`` skip those parts; ``--fusion --plant`` is the fused fleet of issue 15).
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import math
 import os
 import socket
 import subprocess
@@ -45,6 +48,33 @@ def free_port(kind: int = socket.SOCK_DGRAM) -> int:
 def cpu_seconds(pid: int) -> float:
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def descendants(pid: int) -> list[int]:
+    """``pid`` and every process below it (workers, the store's writer)."""
+    parent: dict[int, int] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        parent[int(stat.parent.name)] = int(fields[1])
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        out.append(p)
+        todo += [c for c, pp in parent.items() if pp == p]
+    return out
+
+
+def tree_cpu(pids: list[int]) -> float:
+    total = 0.0
+    for p in pids:
+        try:
+            total += cpu_seconds(p)
+        except OSError:
+            pass
+    return total
 
 
 def cpu_ticks() -> tuple[int, int]:
@@ -134,20 +164,31 @@ async def raw_ceiling(seconds: float = 3.0) -> float:
 
 
 def load_run(
-    service: Service, folder: Path, cranes: int, seconds: float, first_id: int | None = None
+    service: Service,
+    folder: Path,
+    cranes: int,
+    seconds: float,
+    first_id: int | None = None,
+    plant: bool = False,
 ) -> dict:
     """Play ``cranes`` cranes at 100 Hz for ``seconds`` (real time) from another process
-    (crane ids from `first_id`, by default new ones)."""
-    scenario = folder / f"hazard-{seconds:g}s.toml"
-    scenario.write_text(scenario_toml(load_scenario("paper-hazard").replace(duration=seconds)))
+    (crane ids from `first_id`, by default new ones): paper-hazard, or with ``plant`` the
+    fusion plant (noisy sensors at their own rates, moves)."""
+    if plant:
+        scenario = ["plant", "--duration", f"{seconds:g}"]
+    else:
+        toml = folder / f"hazard-{seconds:g}s.toml"
+        toml.write_text(scenario_toml(load_scenario("paper-hazard").replace(duration=seconds)))
+        scenario = [str(toml)]
     before = health(service.base)
-    cpu0, t0 = cpu_seconds(service.proc.pid), time.monotonic()
+    tree = descendants(service.proc.pid)
+    cpu0, tree0, t0 = cpu_seconds(service.proc.pid), tree_cpu(tree), time.monotonic()
     steal0, total0 = cpu_ticks()
     emulator = subprocess.run(
         [
             *CLI,
             "emulate",
-            str(scenario),
+            *scenario,
             "--to",
             f"127.0.0.1:{service.udp}",
             "--cranes",
@@ -164,6 +205,13 @@ def load_run(
     time.sleep(0.5)
     after = health(service.base)
     wall = time.monotonic() - t0
+    tree1 = tree_cpu(tree)
+    if "latency" not in after:  # a worker pool: the worst of its workers' quantiles
+        lat = [w["latency"] for w in after.get("workers", []) if w.get("latency")]
+        after["latency"] = {
+            q: max((x[q] for x in lat if x[q] is not None), default=math.nan)
+            for q in ("p50", "p99")
+        }
     steal1, total1 = cpu_ticks()
     return {
         "cranes": cranes,
@@ -178,6 +226,7 @@ def load_run(
         "p50_ms": 1e3 * after["latency"]["p50"],
         "p99_ms": 1e3 * after["latency"]["p99"],
         "cpu": (cpu_seconds(service.proc.pid) - cpu0) / wall,
+        "cpu_tree": (tree1 - tree0) / wall,
         "steal": (steal1 - steal0) / max(total1 - total0, 1),
     }
 
@@ -277,27 +326,35 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--fuzz", type=int, default=100_000)
     ap.add_argument("--ramp", default="60,70,80,100,120,150,200")
+    ap.add_argument("--fusion", action="store_true", help="serve --fusion (the fusion loop)")
+    ap.add_argument("--workers", type=int, default=1, help="serve --workers N")
+    ap.add_argument(
+        "--plant", action="store_true", help="emulate the fusion plant, not paper-hazard"
+    )
     args = ap.parse_args()
+    extra = ["--workers", str(args.workers), *(["--fusion"] if args.fusion else [])]
     channels = plant_channels(load_scenario("paper-hazard"))
-    print(f"machine: {os.cpu_count()} cores; model {args.model}")
+    print(f"machine: {os.cpu_count()} cores; model {args.model}; serve {' '.join(extra)}")
     print(f"raw asyncio UDP receive ceiling: {asyncio.run(raw_ceiling()):,.0f} datagrams/s")
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
-        service = Service(args.model, folder)
+        service = Service(args.model, folder, extra=tuple(extra))
         try:
-            r = load_run(service, folder, args.cranes, args.seconds)
+            r = load_run(service, folder, args.cranes, args.seconds, plant=args.plant)
             print(
                 f"load: {r['cranes']} cranes at 100 Hz ({r['rate']:,.0f} datagrams/s) for "
                 f"{args.seconds:g} s: {r['lost']} of {r['sent']} lost, latency p50 "
-                f"{r['p50_ms']:.2f} ms, p99 {r['p99_ms']:.2f} ms, service CPU {r['cpu']:.0%}, "
+                f"{r['p50_ms']:.2f} ms, p99 {r['p99_ms']:.2f} ms, service CPU {r['cpu']:.0%} "
+                f"(with its store writer and workers {r['cpu_tree']:.0%}), "
                 f"rejected {r['rejected']}; CPU time stolen by the VM's host {r['steal']:.1%}"
             )
             for cranes in (int(c) for c in args.ramp.split(",") if c):
-                r = load_run(service, folder, cranes, 10.0)
+                r = load_run(service, folder, cranes, 10.0, plant=args.plant)
                 ok = r["lost"] == 0 and r["p99_ms"] <= 20.0
                 print(
                     f"ramp: {cranes} cranes ({r['rate']:,.0f}/s): lost {r['lost']}, p99 "
-                    f"{r['p99_ms']:.2f} ms, CPU {r['cpu']:.0%}, stolen {r['steal']:.1%} -> "
+                    f"{r['p99_ms']:.2f} ms, CPU {r['cpu']:.0%} ({r['cpu_tree']:.0%} with its "
+                    f"children), stolen {r['steal']:.1%} -> "
                     f"{'sustained' if ok else 'NOT sustained'}"
                 )
                 if not ok:
