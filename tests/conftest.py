@@ -26,16 +26,44 @@ def still_crane(crane: CraneSpec) -> CraneSpec:
 
 
 @pytest.fixture(scope="session")
-def tiny_model(tmp_path_factory):
-    from cranesense.surrogate import FEATURE_SETS, OUTPUTS, SurrogateRegressor, read_dataset
+def fusion_dataset(tmp_path_factory):
+    """Six short hypercube runs at 50 Hz, the corner loads among their channels."""
     from tests.surrogate.datasets import PAPER_BOUNDS, lhs, write_dataset
 
     folder = tmp_path_factory.mktemp("fusion-data") / "lhs6"
     write_dataset(folder, lhs(6, PAPER_BOUNDS, seed=3), duration=3.0, output_rate=50.0)
-    data = read_dataset(folder, (*FEATURE_SETS["table1"], *OUTPUTS))
+    return folder
+
+
+@pytest.fixture(scope="session")
+def tiny_model(fusion_dataset):
+    from cranesense.surrogate import FEATURE_SETS, OUTPUTS, SurrogateRegressor, read_dataset
+
+    data = read_dataset(fusion_dataset, (*FEATURE_SETS["table1"], *OUTPUTS))
     return SurrogateRegressor(
         lstm_size=8, gru_size=4, batch_size=4, chunk_length=50, n_threads=1, max_iter=4, seed=1
     ).fit(data)
+
+
+@pytest.fixture(scope="session")
+def tiny_corner_model(fusion_dataset):
+    """:func:`tiny_model` with the portal's corner loads after its six outputs: ten outputs."""
+    from cranesense.surrogate import (
+        CORNER_OUTPUTS,
+        FEATURE_SETS,
+        OUTPUTS,
+        SurrogateRegressor,
+        read_dataset,
+    )
+
+    data = read_dataset(
+        fusion_dataset, (*FEATURE_SETS["table1"], *OUTPUTS), optional=CORNER_OUTPUTS
+    )
+    model = SurrogateRegressor(
+        lstm_size=8, gru_size=4, batch_size=4, chunk_length=50, n_threads=1, max_iter=4, seed=1
+    ).fit(data)
+    assert model.outputs_ == (*OUTPUTS, *CORNER_OUTPUTS)
+    return model
 
 
 @pytest.fixture

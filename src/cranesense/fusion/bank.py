@@ -16,6 +16,11 @@ a crane's stream is one move from its first sample (or since it was last stale).
 
 Recorded moves (for retraining) live in one ring per crane of ``buffer`` plus two minutes of
 model steps; a move longer than that keeps its newest steps.
+
+A surrogate with the portal's corner loads after its six trolley outputs runs as in the
+reference: the corner loads ride along uncorrected in :attr:`Fused.estimate`
+(:attr:`~cranesense.fusion.loop.Estimate.corner_loads`), and :attr:`FusionBank.outputs` stays
+the six the service judges.
 """
 
 from __future__ import annotations
@@ -36,6 +41,7 @@ from cranesense.fusion.loop import (
     Estimate,
     Event,
     FusionConfig,
+    _extra_outputs,
     _input_range,
 )
 from cranesense.fusion.plant import SENSORS, Sample, sensor
@@ -270,7 +276,9 @@ class FusionBank:
         self._dead_after = np.array([max(5.0 / s.rate, 0.5) for s in SENSORS])
         self._keep = np.array([s.channel in KEEP_ACROSS_MOVES for s in SENSORS])
 
-        # -- the surrogate's inputs ----------------------------------------------------------
+        # -- the surrogate's inputs and outputs ----------------------------------------------
+        self._n_extra = _extra_outputs(model)
+        self._y_names = tuple(model.outputs_)
         self._features = tuple(model.features_)
         self._x_lo, self._x_hi = _input_range(model)
         self._feat_ch = np.array([_INDEX.get(n, -1) for n in self._features], dtype=np.int64)
@@ -312,7 +320,8 @@ class FusionBank:
         self._gap_ch = np.array([_INDEX[g] for g in GAPS], dtype=np.int64)
         self._nominal_for: dict[float, np.ndarray] = {}
         self._log_cap = math.ceil((cfg.buffer + 120.0) * rate)
-        self._log_width = len(self._features) + 13
+        # per step: inputs, the six measured outputs, demand, every model output
+        self._log_width = len(self._features) + 13 + self._n_extra
         self._n = 0
         # per crane, allocated at its first recorded step; zeros are not resident until written
         self._logs: list[np.ndarray | None] = []
@@ -564,8 +573,9 @@ class FusionBank:
             cranes[b].waiting = False
 
         # -- the model step, batched per model ------------------------------------------------
-        y = np.zeros((n, 6))
+        y = np.zeros((n, len(self._y_names)))
         y[:, :4] = nominal
+        y[:, len(OUTPUTS) :] = np.nan  # as the reference: no corner loads while waiting
         groups: dict[int, list[int]] = {}
         for b, (key, c) in enumerate(zip(keys, cranes, strict=True)):
             mid = id(c.model)
@@ -582,7 +592,7 @@ class FusionBank:
         for mid, rows in groups.items():
             stepper = self._steppers[mid][1]
             out = stepper.step([keys[b] for b in rows], x[rows])
-            cols = [stepper.outputs.index(name) for name in OUTPUTS]
+            cols = [stepper.outputs.index(name) for name in self._y_names]
             y[rows] = out[:, cols]
         self._drop_unused()
 
@@ -715,8 +725,11 @@ class FusionBank:
             return None  # overwritten
         rows = ring[np.arange(begin, end) % self._log_cap]
         f = len(self._features)
+        measured = rows[:, f : f + 6]
+        if self._n_extra:  # nothing measures the corner loads
+            measured = np.hstack([measured, np.full((len(rows), self._n_extra), np.nan)])
         return MoveRecord(
-            rows[:, :f].copy(), rows[:, f : f + 6].copy(), rows[:, f + 6].copy(), rows[:, f + 7 :]
+            rows[:, :f].copy(), measured.copy(), rows[:, f + 6].copy(), rows[:, f + 7 :]
         )
 
     def _new_move(self, c: _Crane, t: float) -> None:

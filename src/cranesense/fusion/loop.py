@@ -14,6 +14,12 @@ The physics correction, always on: per wheel a random-walk Kalman bias ``b_i`` o
 constant: 30 s, 3 s while drift is detected), the corrected loads ``N_i + b_i`` projected onto
 the vertical force balance with the load pin's rope tension; ``k`` is re-estimated from that
 balance (the gap sum against the total load) while every wheel is on its rail. SI units.
+
+A surrogate that also has the portal's corner loads (:data:`~cranesense.surrogate.CORNER_OUTPUTS`,
+after the six trolley outputs) runs unchanged: nothing the loop measures checks or corrects
+them, so they ride along as the surrogate estimates them (:attr:`Estimate.corner_loads`; NaN
+while the model waits at the start of a move), and a retraining keeps them where the running
+model has them (:func:`~cranesense.fusion.retrain.physics_targets`).
 """
 
 from __future__ import annotations
@@ -34,7 +40,7 @@ from cranesense.fusion.verify import ConsecutiveRule, WindowError, force_balance
 from cranesense.physics.simulation import nominal_wheel_loads_for
 from cranesense.physics.trolley import wheel_offsets
 from cranesense.spec import WHEELS, CraneSpec
-from cranesense.surrogate import Stepper, SurrogateRegressor
+from cranesense.surrogate import OUTPUTS, Stepper, SurrogateRegressor
 
 log = logging.getLogger(__name__)
 
@@ -75,7 +81,8 @@ class Estimate:
     lateral_offset, vertical_lift
         Fused [m].
     surrogate
-        The running surrogate's six raw outputs.
+        The running surrogate's raw outputs, in its order: the six of
+        :data:`~cranesense.surrogate.OUTPUTS`, then any corner loads.
     physics
         Wheel loads ``-k gap`` from the filtered gap sensors [N].
     window_error
@@ -96,6 +103,12 @@ class Estimate:
     degraded: bool
     flags: tuple[str, ...]
     model_version: int
+
+    @property
+    def corner_loads(self) -> np.ndarray:
+        """The surrogate's corner loads A1, A2, B1, B2 [N], uncorrected (empty for a model
+        without them; NaN while the model waits at the start of a move)."""
+        return self.surrogate[len(OUTPUTS) :]
 
 
 @dataclass(frozen=True)
@@ -123,6 +136,16 @@ class _Move:
             np.array(self.demand),
             np.array(self.predicted),
         )
+
+
+def _extra_outputs(model: SurrogateRegressor) -> int:
+    """How many outputs the model has after the six trolley ones (its corner loads)."""
+    names = tuple(model.outputs_)
+    if names[: len(OUTPUTS)] != OUTPUTS:
+        raise ValueError(
+            f"model outputs {list(names)}: the fusion loop needs {list(OUTPUTS)} first"
+        )
+    return len(names) - len(OUTPUTS)
 
 
 def _input_range(model: SurrogateRegressor) -> tuple[np.ndarray, np.ndarray]:
@@ -169,6 +192,8 @@ class Fusion:
         # built on first use: a caller that steps the model itself never needs one
         self._stepper: Stepper | None = None
         self._features = tuple(model.features_)
+        # nothing measured stands for the corner loads: NaN where the model gives none
+        self._no_extra = np.full(_extra_outputs(model), np.nan)
         self._rate = float(model.sample_rate_)
         self._x_lo, self._x_hi = _input_range(model)
         self.pre = Preprocessor(self._rate)
@@ -308,8 +333,8 @@ class Fusion:
     def complete(self, y: np.ndarray | None) -> Estimate:
         """Second half of :meth:`update`: correct, verify and manage retraining.
 
-        ``y`` is the surrogate's six outputs for the inputs :meth:`prepare` gave (None when it
-        gave none).
+        ``y`` is the surrogate's outputs (the six trolley ones first) for the inputs
+        :meth:`prepare` gave (None when it gave none).
         """
         if self._pending is None:
             raise RuntimeError("complete() without a prepare() before it")
@@ -321,7 +346,7 @@ class Fusion:
         x = self._x
         waiting = y is None
         if waiting:
-            y = np.array([*nominal, 0.0, 0.0])
+            y = np.array([*nominal, 0.0, 0.0, *self._no_extra])
         y = np.asarray(y, dtype=float)
         gaps_ok = np.array([pre.usable(g) for g in GAPS])
         g_f = np.array([pre.value(g) for g in GAPS])
@@ -382,7 +407,7 @@ class Fusion:
         if self._move is not None:
             total = demand if math.isfinite(demand) else float(nominal.sum())
             lift_f = float(g_f @ self._plane) + total / (4.0 * self._k)
-            measured = np.array([*n_raw, pre.value("lateral_offset"), lift_f])
+            measured = np.array([*n_raw, pre.value("lateral_offset"), lift_f, *self._no_extra])
             if flags:
                 measured[:] = np.nan  # not a valid sample
             self._move.features.append(x)

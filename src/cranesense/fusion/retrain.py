@@ -9,7 +9,12 @@ weight decay), dropout active, and a penalty on negative loads and on a broken f
 over the recent moves plus the historical training runs weighted down. It validates old and new
 model on the most recent held-out moves. :class:`Retrainer` runs it in a spawned, low-priority
 process (or a thread, or inline for tests) so the loop is never blocked.
-SI units: N, m, kg, s.
+
+Outputs nothing on the trolley measures (a model's portal corner loads) are recorded as NaN:
+their targets are the running model's own predictions, so that a retraining on the trolley's
+data leaves them where they were (exactly in the closed-form offset step, anchored by the fit
+in the Adam steps); a target that is NaN (the instants a move starts, before the model runs)
+counts for nothing. SI units: N, m, kg, s.
 """
 
 from __future__ import annotations
@@ -42,12 +47,13 @@ class MoveRecord:
     features
         ``(T, n_features)`` the surrogate's raw inputs (filtered).
     measured
-        ``(T, 6)`` measurement-derived outputs: loads ``-k gap`` from the raw gap readings (NaN
-        where no reading arrived), filtered lateral offset, lift from the filtered gaps.
+        ``(T, n_outputs)`` measurement-derived outputs, in the model's output order: loads
+        ``-k gap`` from the raw gap readings (NaN where no reading arrived), filtered lateral
+        offset, lift from the filtered gaps; NaN for outputs nothing measures (corner loads).
     demand
         ``(T,)`` the total vertical wheel load the force balance demands [N].
     predicted
-        ``(T, 6)`` the running model's outputs.
+        ``(T, n_outputs)`` the running model's outputs (NaN where it did not run).
     """
 
     features: np.ndarray
@@ -108,9 +114,19 @@ def _smooth(x: np.ndarray, width: int) -> np.ndarray:
     return np.where(cnt > 0, (c[hi] - c[lo]) / np.maximum(cnt, 1.0), 0.0)
 
 
+def _column_mean(a: np.ndarray) -> np.ndarray:
+    """Per column the mean of the finite entries (0 where there is none)."""
+    ok = np.isfinite(a)
+    if ok.all():
+        return np.mean(a, axis=0)
+    n = ok.sum(axis=0)
+    return np.where(n > 0, np.where(ok, a, 0.0).sum(axis=0) / np.maximum(n, 1), 0.0)
+
+
 def physics_targets(move: MoveRecord, smooth: int = 100) -> np.ndarray:
-    """Targets ``(T, 6)``: the model's prediction plus the smoothed measured residual, wheel
-    loads projected onto the force balance and clipped at zero."""
+    """Targets ``(T, n_outputs)``: the model's prediction plus the smoothed measured residual,
+    wheel loads projected onto the force balance and clipped at zero. An output never measured
+    (all NaN: corner loads) gets the prediction itself."""
     res = move.measured - move.predicted
     y = move.predicted + _smooth(res, smooth)
     y[:, :4] = [project_on_balance(n, d) for n, d in zip(y[:, :4], move.demand, strict=True)]
@@ -147,7 +163,9 @@ def fine_tune(job: RetrainJob) -> RetrainResult:
     if job.history_x and job.history_weight > 0:
         # history re-anchored on the measured offset, so it keeps the input coverage without
         # pulling the model back to the ideal crane
-        shift = np.mean(np.concatenate([targets[i] - job.moves[i].predicted for i in train_idx]), 0)
+        shift = _column_mean(
+            np.concatenate([targets[i] - job.moves[i].predicted for i in train_idx])
+        )
         for hx, hy in zip(job.history_x, job.history_y, strict=True):
             xs.append(model.input_scaler_.transform(encode(hx, feats)))
             ys.append(model.output_scaler_.transform(hy + shift))
@@ -165,6 +183,9 @@ def fine_tune(job: RetrainJob) -> RetrainResult:
         y[i, warm : warm + b.shape[0]] = b
         mask[i, warm : warm + a.shape[0]] = w[i]
         d[i, warm : warm + c.shape[0]] = c
+    # a NaN target (no model output, no measurement) is left out of the fit
+    y_ok = torch.from_numpy(np.isfinite(y).astype(np.float32))
+    y = np.nan_to_num(y)
     x_t, y_t, m_t = torch.from_numpy(x), torch.from_numpy(y), torch.from_numpy(mask)
     d_t = torch.from_numpy(np.nan_to_num(d))
     has_d = torch.from_numpy(np.isfinite(d).astype(np.float32))
@@ -178,13 +199,15 @@ def fine_tune(job: RetrainJob) -> RetrainResult:
     # residual in closed form, and leave Adam the input-dependent rest (at its small learning
     # rate it would need thousands of steps to move the head's bias that far)
     with torch.no_grad():
-        res = np.concatenate(
-            [
-                model.output_scaler_.transform(targets[i])
-                - model.output_scaler_.transform(job.moves[i].predicted)
-                for i in train_idx
-            ]
-        ).mean(axis=0)
+        res = _column_mean(
+            np.concatenate(
+                [
+                    model.output_scaler_.transform(targets[i])
+                    - model.output_scaler_.transform(job.moves[i].predicted)
+                    for i in train_idx
+                ]
+            )
+        )
         net.head.bias += torch.tensor(res, dtype=net.head.bias.dtype)
     shifted = copy.deepcopy(model)
     net.train()  # dropout on
@@ -196,7 +219,7 @@ def fine_tune(job: RetrainJob) -> RetrainResult:
         idx = torch.from_numpy(rng.choice(n, size=min(8, n), replace=False))
         pred, _ = net(x_t[idx])
         mb = m_t[idx]
-        fit = (((pred - y_t[idx]) ** 2).mean(-1) * mb).sum() / mb.sum().clamp_min(1.0)
+        fit = (((pred - y_t[idx]) ** 2 * y_ok[idx]).mean(-1) * mb).sum() / mb.sum().clamp_min(1.0)
         loads = pred[..., :4] / y_scale + y_off
         live = (mb > 0).float()
         neg = ((torch.relu(-loads) / nom) ** 2).mean(-1)
@@ -223,7 +246,7 @@ def fine_tune(job: RetrainJob) -> RetrainResult:
     shift_err = _wheel_error(shift_pred, val_y, job.nominal)
     if not new_err <= shift_err:
         model, new_pred, new_err, it = shifted, shift_pred, shift_err, 0
-    bias = np.mean(np.concatenate([t - p for t, p in zip(val_y, new_pred, strict=True)]), axis=0)
+    bias = _column_mean(np.concatenate([t - p for t, p in zip(val_y, new_pred, strict=True)]))
     if math.isfinite(new_err):
         model.onnx_bytes_ = export_onnx(model.net_)
     return RetrainResult(
