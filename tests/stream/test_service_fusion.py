@@ -101,3 +101,30 @@ def test_the_plant_stream_keeps_each_sensor_at_its_rate(crane):
     moves = np.array([m.values["move_number"] for m in decoded])
     assert moves[0] == 0 and set(np.unique(moves)) == {0.0, 1.0}
     assert np.all(np.diff(moves) >= 0)
+
+
+def test_fused_cranes_with_a_corner_load_model_are_judged_on_the_six(
+    tmp_path, crane, tiny_corner_model
+):
+    run = plant_run(crane, [])
+
+    async def main():
+        bank = FusionBank(tiny_corner_model, crane, CONFIG)
+        service, store, _, transport = await start(tmp_path, crane, bank)
+        try:
+            await Emulator.from_plant(run, crane_ids=[5]).play(service.listen_address, SPEED)
+            card = (await get_json(service, "/cranes/5"))[1]
+        finally:
+            await stop(service, store, transport)
+        return card
+
+    card = asyncio.run(main())
+    with SQLiteStore(tmp_path / "svc.db") as store:
+        rows = store.verdicts(5)
+    judged = [v for v in rows if v["verdict"] != "UNKNOWN"]
+    assert len(judged) > 0.8 * len(rows)
+    assert not any("model_failed" in v["criteria"] for v in rows)
+    assert all(np.isfinite(v["wheel_load_RL"]) for v in judged)
+    # the model's corner estimates are not stored as the corner load cells' readings
+    assert all(v["gantry_load_A1"] is None for v in rows)
+    assert card["fusion"]["model_version"] == 1
