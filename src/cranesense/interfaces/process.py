@@ -395,6 +395,21 @@ async def _child(sock: socket.socket, parent: int) -> None:
         await send("stopped", dict(publisher.counts), _attrs(publisher))
 
 
+CHILD_NICENESS = 5
+"""How much lower than the service a publisher (or the store's writer) asks to be scheduled."""
+
+
+def yield_to_the_service(niceness: int = CHILD_NICENESS) -> None:
+    """Lower this process's scheduling priority below the service's.
+
+    When the cores are all busy the verdict path should get one first: a publisher catches up
+    from its socket (the service's sends never wait on it), while a late verdict stays late.
+    Raising a priority needs privileges, lowering one does not.
+    """
+    with contextlib.suppress(OSError):
+        os.nice(niceness)
+
+
 def main(argv: list[str]) -> None:
     """The child process: ``python -m cranesense.interfaces.process FD PARENT_PID``."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the group: the service stops us
@@ -402,6 +417,7 @@ def main(argv: list[str]) -> None:
     fd, parent = int(argv[0]), int(argv[1])
     if os.getppid() != parent:  # the service died before we ran
         os._exit(0)
+    yield_to_the_service()
     sock = socket.socket(fileno=fd)
     asyncio.run(_child(sock, parent))
     # the publisher's thread has been joined by its stop(); a stuck one must not keep us

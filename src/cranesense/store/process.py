@@ -39,6 +39,8 @@ SOCKET_BUFFER = 8 << 20
 """Asked-for socket buffer [bytes]: seconds of rows at 50 cranes before a send waits."""
 REPORT_PERIOD = 0.05
 """How often the child reports its commits when there is something new [s]."""
+CHILD_NICENESS = 5
+"""How much lower than the service the writer asks to be scheduled (as the publishers)."""
 START_TIMEOUT = 60.0
 """Longest wait for the child to open its store [s]."""
 STATUS = ("spooled", "dropped", "connected", "timescaledb")
@@ -257,6 +259,9 @@ def _child(fd: int) -> None:
     # the service's orderly stop decides when we end (end-of-file), not a signal to the group
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    # when the cores are busy the verdict path goes first: rows wait in the socket's buffer
+    with contextlib.suppress(OSError):
+        os.nice(CHILD_NICENESS)
     conn = Connection(fd)
     try:
         args = conn.recv()
