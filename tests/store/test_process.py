@@ -113,3 +113,13 @@ def _running(pid: int) -> bool:
             return f.read().rsplit(")", 1)[1].split()[0] != "Z"
     except FileNotFoundError:
         return False
+
+
+def test_the_writer_yields_the_cores_to_the_service(tmp_path):
+    from cranesense.store.process import CHILD_NICENESS
+
+    with StoreProcess(tmp_path / "s.db", ["a", "b"]) as store:
+        store.flush()  # the child has set its priority before it answers
+        with open(f"/proc/{store.proc.pid}/stat") as f:
+            niceness = int(f.read().rsplit(")", 1)[1].split()[16])
+        assert niceness == min(19, os.nice(0) + CHILD_NICENESS)

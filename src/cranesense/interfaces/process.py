@@ -395,7 +395,7 @@ async def _child(sock: socket.socket, parent: int) -> None:
         await send("stopped", dict(publisher.counts), _attrs(publisher))
 
 
-CHILD_NICENESS = 5
+CHILD_NICENESS = 10
 """How much lower than the service a publisher (or the store's writer) asks to be scheduled."""
 
 

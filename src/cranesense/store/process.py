@@ -39,7 +39,7 @@ SOCKET_BUFFER = 8 << 20
 """Asked-for socket buffer [bytes]: seconds of rows at 50 cranes before a send waits."""
 REPORT_PERIOD = 0.05
 """How often the child reports its commits when there is something new [s]."""
-CHILD_NICENESS = 5
+CHILD_NICENESS = 10
 """How much lower than the service the writer asks to be scheduled (as the publishers)."""
 START_TIMEOUT = 60.0
 """Longest wait for the child to open its store [s]."""
