@@ -53,7 +53,7 @@ from tests.interfaces.conftest import (
 )
 
 URI = "urn:cranesense-bench:scada"
-WARM_UP = 20.0
+WARM_UP = 90.0
 """Seconds of stream before the measured window (the SCADA subscribes meanwhile)."""
 
 
