@@ -10,8 +10,12 @@
 2. Capacity: K fault-free plant cranes in real time for S seconds: datagrams lost and the
    receipt-to-verdict latency, for each K of ``--cranes``.
 
+With ``--background N``, N fault-free plant cranes play in real time from another process
+(``cranesense emulate plant``) beside the settlement crane, and the latency is split by whether
+the settlement crane's retraining was running.
+
 Usage: ``python benchmarks/bench_service_fusion.py MODEL_DIR [DATASET_DIR] [--speed 5]
-[--cranes 5,10,20] [--seconds 20] [--capacity-only]``.
+[--cranes 5,10,20] [--seconds 20] [--capacity-only] [--background 49]``.
 """
 
 from __future__ import annotations
@@ -21,6 +25,8 @@ import asyncio
 import json
 import math
 import os
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -32,7 +38,7 @@ from cranesense.fusion.bank import FusionBank
 from cranesense.fusion.plant import Plant
 from cranesense.scenario import parse_faults
 from cranesense.spec import load_crane
-from cranesense.store.database import SQLiteStore
+from cranesense.store.process import StoreProcess
 from cranesense.stream import protocol as proto
 from cranesense.stream.emulator import Emulator
 from cranesense.stream.service import VERDICT_COLUMNS, CraneService, ServiceConfig
@@ -52,23 +58,28 @@ class RecordingService(CraneService):
         self.record.setdefault(cid, []).append(
             (est.time, est.wheel_loads.copy(), est.surrogate[:4].copy())
         )
-        self._retraining = f.retraining
+        if cid == 1:  # the settlement crane's retraining, whichever crane's verdict follows
+            self._retraining = f.retraining
         return super()._fusion_verdict(cid, f, *args)
 
     def _emit(self, *args, **kwargs):
-        n = len(self._latencies)
+        # the latency sum, not len(_latencies): that deque stops growing at 100,000
+        before = self.metrics.counts.latency_sum
         super()._emit(*args, **kwargs)
-        if len(self._latencies) > n:
+        if self.metrics.counts.latency_sum != before:
             self.timeline.append((time.perf_counter(), self._latencies[-1], self._retraining))
 
 
-def _service(bank, crane, folder: Path) -> tuple[RecordingService, SQLiteStore]:
-    store = SQLiteStore(folder / "svc.db", [c.name for c in proto.CHANNELS], list(VERDICT_COLUMNS))
+def _service(bank, crane, folder: Path) -> tuple[RecordingService, StoreProcess]:
+    # the store's writer in a process of its own, as `cranesense serve` runs it
+    store = StoreProcess(folder / "svc.db", [c.name for c in proto.CHANNELS], list(VERDICT_COLUMNS))
     config = ServiceConfig(listen=("127.0.0.1", 0), http=None, stale_periods=50.0)
     return RecordingService(bank, crane, store, config), store
 
 
-async def settlement(model, crane, history, faults, duration, onset, speed, folder) -> dict:
+async def settlement(
+    model, crane, history, faults, duration, onset, speed, folder, background: int = 0
+) -> dict:
     run = Plant(crane, parse_faults(faults, onset=onset), model_rate=model.sample_rate_).run(
         duration
     )
@@ -76,10 +87,26 @@ async def settlement(model, crane, history, faults, duration, onset, speed, fold
     bank = FusionBank(model, crane, history=history)
     service, store = _service(bank, crane, folder)
     await service.start()
+    others = None
+    if background:  # fault-free plant cranes from another process, in real time
+        host, port = service.listen_address
+        others = subprocess.Popen(
+            [
+                sys.executable, "-m", "cranesense.cli.main", "emulate", "plant",
+                "--cranes", str(background), "--crane-id", "100",
+                "--duration", f"{duration / speed + 60:.0f}", "--to", f"{host}:{port}",
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )  # fmt: skip
+        await asyncio.sleep(20.0)  # the plant is simulated before it sends
     wall = time.perf_counter()
     sent = await emulator.play(service.listen_address, speed=speed)
     await asyncio.sleep(0.5)
     latency = service.latency_quantiles()
+    if others is not None:
+        others.kill()
+        others.wait()
     await service.stop()
     wall = time.perf_counter() - wall
     events = [e for e in store.events() if e["source"] == 1]
@@ -116,6 +143,7 @@ async def settlement(model, crane, history, faults, duration, onset, speed, fold
     after = (t >= (swapped if swapped is not None else onset)) & run.faulty[j]
     return {
         "fault": faults,
+        "background_cranes": background,
         "plant_seconds": duration,
         "wall_seconds": wall,
         "datagrams_sent": sent,
@@ -178,6 +206,12 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--out", default="/tmp/bench-service-fusion.json")
     ap.add_argument("--capacity-only", action="store_true", help="skip the settlement run")
+    ap.add_argument(
+        "--background",
+        type=int,
+        default=0,
+        help="fault-free plant cranes sent from another process during the settlement run",
+    )
     args = ap.parse_args()
 
     crane = load_crane()
@@ -192,7 +226,15 @@ def main() -> None:
         if not args.capacity_only:
             res = asyncio.run(
                 settlement(
-                    model, crane, history, faults, args.duration, args.onset, args.speed, folder
+                    model,
+                    crane,
+                    history,
+                    faults,
+                    args.duration,
+                    args.onset,
+                    args.speed,
+                    folder,
+                    args.background,
                 )
             )
             print(json.dumps(res, indent=1, default=str))
