@@ -39,41 +39,29 @@ EVENT_OUTPUTS: tuple[str, ...] = ("vertical_lift",)
 DEFAULT_LIFT_TOLERANCE = 5e-4
 """Vertical lift that counts as lift-off when the dataset's crane spec gives none [m]."""
 
+TABLE1: tuple[str, ...] = (
+    "wind_speed",
+    "payload_mass",
+    "trolley_torque",
+    "gantry_torque",
+    "hoist_torque",
+    "hoist_speed",
+    "trolley_speed",
+    "gantry_speed",
+    "theta",
+    "phi",
+    "rope_length",
+    "wind_direction",
+)
+"""Paper Table 1's inputs (both swing angles, all three drive torques) plus the wind direction."""
+
 FEATURE_SETS: dict[str, tuple[str, ...]] = {
-    # paper Table 1 (both swing angles, all three drive torques) plus the wind direction
-    "table1": (
-        "wind_speed",
-        "payload_mass",
-        "trolley_torque",
-        "gantry_torque",
-        "hoist_torque",
-        "hoist_speed",
-        "trolley_speed",
-        "gantry_speed",
-        "theta",
-        "phi",
-        "rope_length",
-        "wind_direction",
-    ),
+    "table1": TABLE1,
     # paper Table 4's "three input features": what the design of experiments varies
     "doe3": ("trolley_torque", "payload_mass", "wind_speed"),
     # Table 1 and the trolley's measured position (protocol channel ``trolley_x``, m from
     # mid-span): the corner loads shift with it by P e / span, which no Table 1 input tells
-    "table1x": (
-        "wind_speed",
-        "payload_mass",
-        "trolley_torque",
-        "gantry_torque",
-        "hoist_torque",
-        "hoist_speed",
-        "trolley_speed",
-        "gantry_speed",
-        "theta",
-        "phi",
-        "rope_length",
-        "wind_direction",
-        "trolley_x",
-    ),
+    "table1x": (*TABLE1, "trolley_x"),
 }
 
 ANGLES: frozenset[str] = frozenset({"wind_direction"})

@@ -12,14 +12,13 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
-import math
 from collections.abc import Callable
 from importlib import resources
 
 from aiohttp import web
 
 from cranesense.store.database import SQLiteStore
+from cranesense.stream.sockets import dumps
 
 PAGE = "index.html"
 FLEET_PAGE = "fleet.html"
@@ -49,16 +48,6 @@ def page() -> bytes:
     return html.encode("utf-8")
 
 
-def _clean(o: object) -> object:
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    if isinstance(o, dict):
-        return {k: _clean(v) for k, v in o.items()}
-    if isinstance(o, list | tuple):
-        return [_clean(v) for v in o]
-    return o
-
-
 def mount(
     app: web.Application,
     snapshot: Callable[[], dict],
@@ -85,7 +74,7 @@ def mount(
         await response.prepare(request)
         try:
             while not closing.is_set():
-                data = json.dumps(_clean(snapshot()))
+                data = dumps(snapshot())
                 await response.write(f"data: {data}\n\n".encode())
                 with contextlib.suppress(TimeoutError):
                     await asyncio.wait_for(closing.wait(), 1.0 / rate)
@@ -105,7 +94,7 @@ def mount(
         station = request.query.get("station", own_station)
         samples = await asyncio.to_thread(store.samples, crane, start, end, station)
         verdicts = await asyncio.to_thread(store.verdicts, crane, start - 1.0, end + 1.0, station)
-        body = json.dumps(_clean({"crane": crane, "samples": samples, "verdicts": verdicts}))
+        body = dumps({"crane": crane, "samples": samples, "verdicts": verdicts})
         return web.Response(text=body, content_type="application/json")
 
     async def fleet(request: web.Request) -> web.Response:
@@ -115,7 +104,7 @@ def mount(
         if store is None:
             raise web.HTTPNotFound(text="no store")
         cranes = await asyncio.to_thread(store.fleet)
-        body = json.dumps(_clean({"cranes": cranes}))
+        body = dumps({"cranes": cranes})
         return web.Response(text=body, content_type="application/json")
 
     app.on_shutdown.append(on_shutdown)
