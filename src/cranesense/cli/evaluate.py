@@ -119,14 +119,16 @@ def evaluate(
 
     Figures show the worst and the median run: predicted against actual over time.
     """
-    from cranesense.surrogate import check_dataset, load_model, read_dataset
+    from cranesense.surrogate import IMPACT_CHANNELS, check_dataset, load_model, read_dataset
     from cranesense.surrogate import evaluate as score
     from cranesense.surrogate.plots import save_trace_figure
 
     cons = console()
     with surrogate_errors():
         model = load_model(model_dir)
-        dataset = read_dataset(dataset_dir, (*model.features_, *model.outputs_))
+        dataset = read_dataset(
+            dataset_dir, (*model.features_, *model.outputs_), optional=IMPACT_CHANNELS
+        )
         check_dataset(model, dataset)
         seen = dataset.fingerprint == model.dataset_fingerprint_
         runs = model.split_.test if seen else dataset.runs

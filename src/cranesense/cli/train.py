@@ -19,6 +19,8 @@ if TYPE_CHECKING:
 PRESET_NAMES = ("fast", "paper")
 FEATURE_SET_NAMES = ("table1", "doe3", "table1x")
 OUTPUT_SET_NAMES = ("auto", "trolley", "portal")
+SWAY_INPUT_NAMES = ("auto", "on", "off")
+IMPACT_NAMES = ("keep", "cut")
 MODEL_KIND = "cranesense-surrogate"
 """:data:`cranesense.surrogate.artifact.KIND`, repeated so that ``--help`` needs no torch."""
 
@@ -64,6 +66,24 @@ def train(
             "dataset has them).",
         ),
     ] = "auto",
+    sway_inputs: Annotated[
+        str,
+        typer.Option(
+            "--sway-inputs",
+            metavar="auto|on|off",
+            help="Feed the portal's sway responses to wind, carriages and rope (auto: when "
+            "the corner loads are learnt on a crane with a portal).",
+        ),
+    ] = "auto",
+    impacts: Annotated[
+        str,
+        typer.Option(
+            "--impacts",
+            metavar="keep|cut",
+            help="cut: train and score each run only up to a carriage's first end-buffer "
+            "contact (the storm criteria judge the runaway).",
+        ),
+    ] = "keep",
     lstm_size: Annotated[
         int | None, typer.Option("--lstm-size", min=1, help="LSTM units [preset's].")
     ] = None,
@@ -100,9 +120,14 @@ def train(
         fail(f"--features {features!r}: choose one of {', '.join(FEATURE_SET_NAMES)}")
     if outputs not in OUTPUT_SET_NAMES:
         fail(f"--outputs {outputs!r}: choose one of {', '.join(OUTPUT_SET_NAMES)}")
+    if sway_inputs not in SWAY_INPUT_NAMES:
+        fail(f"--sway-inputs {sway_inputs!r}: choose one of {', '.join(SWAY_INPUT_NAMES)}")
+    if impacts not in IMPACT_NAMES:
+        fail(f"--impacts {impacts!r}: choose one of {', '.join(IMPACT_NAMES)}")
     _check_out(out)
     from cranesense.surrogate import (
         CORNER_OUTPUTS,
+        IMPACT_CHANNELS,
         OUTPUTS,
         SurrogateRegressor,
         evaluate,
@@ -117,6 +142,8 @@ def train(
         preset=preset,
         features=features,
         outputs=outputs,
+        sway_inputs=sway_inputs,
+        impacts=impacts,
         lstm_size=lstm_size,
         gru_size=gru_size,
         dropout=dropout,
@@ -136,7 +163,9 @@ def train(
     )
     with surrogate_errors():
         dataset = read_dataset(
-            dataset_dir, (*resolve_features(features), *OUTPUTS), optional=optional_outputs(outputs)
+            dataset_dir,
+            (*resolve_features(features), *OUTPUTS),
+            optional=(*optional_outputs(outputs), *IMPACT_CHANNELS),
         )
         if outputs == "portal" and not set(CORNER_OUTPUTS) <= set(dataset.channels):
             fail(f"--outputs portal: dataset {dataset_dir} has no corner loads (gantry_load_*)")

@@ -143,7 +143,6 @@ def fine_tune(job: RetrainJob) -> RetrainResult:
     import torch
 
     from cranesense.surrogate.export import export_onnx
-    from cranesense.surrogate.features import encode
 
     start = time.perf_counter()
     targets = [physics_targets(m, job.smooth) for m in job.moves]
@@ -155,8 +154,7 @@ def fine_tune(job: RetrainJob) -> RetrainResult:
     model = copy.deepcopy(job.model)
     if hasattr(model, "onnx_bytes_"):
         del model.onnx_bytes_  # the weights change: the stored step model no longer matches
-    feats = model.features_
-    xs = [model.input_scaler_.transform(encode(job.moves[i].features, feats)) for i in train_idx]
+    xs = [model.input_scaler_.transform(model.encode_run(job.moves[i].features)) for i in train_idx]
     ys = [model.output_scaler_.transform(targets[i]) for i in train_idx]
     dem = [job.moves[i].demand for i in train_idx]
     w = [1.0] * len(xs)
@@ -167,7 +165,7 @@ def fine_tune(job: RetrainJob) -> RetrainResult:
             np.concatenate([targets[i] - job.moves[i].predicted for i in train_idx])
         )
         for hx, hy in zip(job.history_x, job.history_y, strict=True):
-            xs.append(model.input_scaler_.transform(encode(hx, feats)))
+            xs.append(model.input_scaler_.transform(model.encode_run(hx)))
             ys.append(model.output_scaler_.transform(hy + shift))
             dem.append(np.full(hx.shape[0], np.nan))
             w.append(job.history_weight)

@@ -47,6 +47,7 @@ class SurrogateEstimator:
         self._y_scale = model.output_scaler_.scale_
         self._warmup = int(getattr(model, "warmup", 0))
         self._features = tuple(model.features_)
+        self._sway = model.sway_filter()
         self._slot: dict[int, int] = {}
         self._fresh: set[int] = set()
         self._state = [np.zeros((0, k), dtype=np.float32) for k in self._sizes]
@@ -85,6 +86,8 @@ class SurrogateEstimator:
                 np.concatenate([s, np.zeros((grow - s.shape[0], s.shape[1]), np.float32)])
                 for s in self._state
             ]
+            if self._sway is not None:
+                self._sway.grow(grow)
         return np.array([self._slot[k] for k in keys], dtype=np.int64)
 
     def step(self, keys: Sequence[int], x: np.ndarray) -> np.ndarray:
@@ -93,10 +96,16 @@ class SurrogateEstimator:
         arr = np.asarray(x, dtype=np.float64)
         if not np.isfinite(arr).all():
             raise ValueError("non-finite input; the cranes' states are left unchanged")
-        xs = encode(arr, self._features) - self._x_min  # a new array: the caller's x stays
+        fresh = [i for i, k in enumerate(keys) if k in self._fresh] if self._fresh else []
+        enc = encode(arr, self._features)
+        if self._sway is not None:
+            # a fresh crane's sway starts at rest under its first sample, as in training
+            first = np.zeros(len(keys), dtype=bool)
+            first[fresh] = True
+            enc = np.concatenate([enc, self._sway.step(rows, arr, first)], axis=1)
+        xs = enc - self._x_min  # a new array: the caller's x stays
         xs *= self._x_scale
         xs = xs.astype(np.float32)
-        fresh = [i for i, k in enumerate(keys) if k in self._fresh] if self._fresh else []
         if self._warmup and fresh:
             # primed as in training (and as Stepper does): the first sample, the crane at rest
             sub = [s[rows[fresh]] for s in self._state]

@@ -18,7 +18,15 @@ from cranesense.surrogate.artifact import (
     load_model,
     save_model,
 )
-from cranesense.surrogate.dataset import Dataset, DatasetError, Split, read_dataset, split_runs
+from cranesense.surrogate.dataset import (
+    IMPACT_CHANNELS,
+    Dataset,
+    DatasetError,
+    Split,
+    before_impact,
+    read_dataset,
+    split_runs,
+)
 from cranesense.surrogate.evaluation import Evaluation, evaluate
 from cranesense.surrogate.features import (
     CORNER_OUTPUTS,
@@ -35,6 +43,7 @@ from cranesense.surrogate.training import SurrogateRegressor, TrainProgress
 __all__ = [
     "CORNER_OUTPUTS",
     "FEATURE_SETS",
+    "IMPACT_CHANNELS",
     "OUTPUTS",
     "OUTPUT_SETS",
     "PRESETS",
@@ -48,6 +57,7 @@ __all__ = [
     "SurrogateNet",
     "SurrogateRegressor",
     "TrainProgress",
+    "before_impact",
     "check_compatible",
     "check_dataset",
     "evaluate",
@@ -72,7 +82,8 @@ def train(
     runs, and save it with those metrics to ``out_dir``."""
     model = SurrogateRegressor(**params)
     channels = (*resolve_features(model.features), *OUTPUTS)
-    dataset = read_dataset(dataset_dir, channels, optional=optional_outputs(model.outputs))
+    optional = (*optional_outputs(model.outputs), *IMPACT_CHANNELS)
+    dataset = read_dataset(dataset_dir, channels, optional=optional)
     model.fit(dataset, callback=callback)
     ev = evaluate(model, dataset, mc_samples=mc_samples)
     save_model(model, out_dir, metrics=ev.to_json())

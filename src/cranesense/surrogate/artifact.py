@@ -34,6 +34,7 @@ from cranesense.surrogate.export import export_onnx
 from cranesense.surrogate.features import OUTPUT_SETS, encoded_names
 from cranesense.surrogate.network import Architecture, SurrogateNet
 from cranesense.surrogate.scaler import MinMaxScaler
+from cranesense.surrogate.sway import SWAY_COLUMNS, PortalSway
 from cranesense.surrogate.training import SurrogateRegressor
 
 KIND = "cranesense-surrogate"
@@ -104,6 +105,7 @@ def save_model(
         "features": list(model.features_),
         "inputs": list(model.inputs_),
         "outputs": list(model.outputs_),
+        "sway": None if getattr(model, "sway_", None) is None else model.sway_.to_json(),
         "spec_hash": model.spec_hash_,
         "sample_rate": model.sample_rate_,
         "dataset_fingerprint": model.dataset_fingerprint_,
@@ -179,6 +181,8 @@ def load_model(
         arch = Architecture(**meta["architecture"])
         feats = tuple(meta["features"])
         split = Split.from_json(meta["split"])
+        # a model from before the sway inputs has none
+        sway = None if meta.get("sway") is None else PortalSway.from_json(meta["sway"])
     except (KeyError, TypeError, ValueError) as exc:
         raise ArtifactError(f"{folder / 'model.json'}: corrupt (bad or missing {exc})") from None
     blobs = {}
@@ -192,7 +196,8 @@ def load_model(
         blobs[name] = data
     outputs = tuple(meta.get("outputs", ()))
     # a model trained before the corner loads has the six trolley outputs: still loads
-    if outputs not in OUTPUT_SETS.values() or tuple(meta.get("inputs", ())) != encoded_names(feats):
+    inputs = encoded_names(feats) + (SWAY_COLUMNS if sway is not None else ())
+    if outputs not in OUTPUT_SETS.values() or tuple(meta.get("inputs", ())) != inputs:
         raise ArtifactError(f"{folder}: model.json lists inputs/outputs this version cannot use")
     if arch.n_outputs != len(outputs):
         raise ArtifactError(
@@ -231,7 +236,8 @@ def load_model(
     except TypeError as exc:
         raise ArtifactError(f"{folder / 'model.json'}: unknown parameter ({exc})") from None
     model.features_ = feats
-    model.inputs_ = encoded_names(feats)
+    model.inputs_ = inputs
+    model.sway_ = sway
     model.outputs_ = outputs
     model.arch_ = arch
     model.net_ = net

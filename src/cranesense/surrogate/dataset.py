@@ -1,7 +1,8 @@
 """Reading a training dataset folder (docs/dataset.md) and splitting it by run.
 
-A dataset is ``manifest.json``, ``design.parquet`` and ``timeseries.parquet``. Runs are never cut:
-a split puts every time step of a run on one side.
+A dataset is ``manifest.json``, ``design.parquet`` and ``timeseries.parquet``. A split never
+cuts a run: it puts every time step of a run on one side. :func:`before_impact` may end runs
+early, at a carriage's first end-buffer contact.
 """
 
 from __future__ import annotations
@@ -21,6 +22,8 @@ from cranesense.spec import WHEELS
 FORMAT = 1
 """The dataset format this reader understands (``manifest.json`` ``format``)."""
 NOMINAL_COLUMNS: tuple[str, ...] = tuple(f"nominal_wheel_load_{w}" for w in WHEELS)
+IMPACT_CHANNELS: tuple[str, ...] = ("buffer_force_trolley", "buffer_force_gantry")
+"""End-buffer forces: a run's impact starts at the first sample where either is not zero."""
 
 
 class DatasetError(ValueError):
@@ -211,6 +214,41 @@ def read_dataset(
         data=tuple(data),
         time=tuple(times),
         nominal=d_nom[pos].astype(np.float64),
+    )
+
+
+def before_impact(dataset: Dataset, min_samples: int = 2) -> Dataset:
+    """The dataset with each run ending before its first end-buffer contact.
+
+    A run whose carriage reaches a buffer within ``min_samples`` samples is left out. Raises
+    :class:`DatasetError` if the dataset was read without :data:`IMPACT_CHANNELS` (a dataset
+    from before the buffers has no impacts: its runs come back whole).
+    """
+    cols = [c for c in IMPACT_CHANNELS if c in dataset.channels]
+    if not cols:
+        if set(IMPACT_CHANNELS) & set(dataset.manifest.get("columns", ())):
+            raise DatasetError(
+                f"{dataset.path}: read without {', '.join(IMPACT_CHANNELS)}; cannot find impacts"
+            )
+        return dataset
+    idx = [dataset.channels.index(c) for c in cols]
+    keep, data, times = [], [], []
+    for i, a in enumerate(dataset.data):
+        hit = np.nonzero((a[:, idx] != 0.0).any(axis=1))[0]
+        end = int(hit[0]) if hit.size else a.shape[0]
+        if end >= min_samples:
+            keep.append(i)
+            data.append(a[:end])
+            times.append(dataset.time[i][:end])
+    return Dataset(
+        path=dataset.path,
+        manifest=dataset.manifest,
+        fingerprint=dataset.fingerprint,
+        runs=dataset.runs[keep],
+        channels=dataset.channels,
+        data=tuple(data),
+        time=tuple(times),
+        nominal=dataset.nominal[keep],
     )
 
 

@@ -98,7 +98,10 @@ def evaluate(
     level
         Nominal coverage of the band.
     """
+    dataset = model.usable_runs(dataset)
     runs = model.split_.test if runs is None else np.asarray(runs, dtype=np.int64)
+    # a run that reaches a buffer at once has nothing left to score once cut there
+    runs = runs[np.isin(runs, dataset.runs)]
     xs = dataset.arrays(model.features_, runs)
     names = tuple(model.outputs_)
     ys = dataset.arrays(names, runs)

@@ -79,6 +79,10 @@ class Stepper:
         else:
             self._weights = step_weights(model.net_)
         self._warmup = int(getattr(model, "warmup", 0))
+        self._sway = model.sway_filter()
+        if self._sway is not None:
+            self._sway.grow(self._n)
+        self._rows = np.arange(self._n)
         self._steps = 0
         self.reset()
 
@@ -146,14 +150,19 @@ class Stepper:
         if not np.all(np.isfinite(arr)):
             bad = sorted({self.features[j] for j in np.nonzero(~np.isfinite(arr))[1]})
             raise ValueError(f"non-finite input in {', '.join(bad)}; state left unchanged")
-        xs = ((encode(arr, self.features) - self._x_min) * self._x_scale).astype(np.float32)
-        if self._warmup and self._fresh.any():
+        enc = encode(arr, self.features)
+        if self._sway is not None:
+            # a fresh crane's sway starts at rest under its first sample, as in training
+            enc = np.concatenate([enc, self._sway.step(self._rows, arr, self._fresh)], axis=1)
+        xs = ((enc - self._x_min) * self._x_scale).astype(np.float32)
+        if self._fresh.any():
             rows = np.nonzero(self._fresh)[0]
-            sub = [s[rows] for s in self._state]
-            for _ in range(self._warmup):
-                _, *sub = self._step(xs[rows], *sub)
-            for s, v in zip(self._state, sub, strict=True):
-                s[rows] = v
+            if self._warmup:
+                sub = [s[rows] for s in self._state]
+                for _ in range(self._warmup):
+                    _, *sub = self._step(xs[rows], *sub)
+                for s, v in zip(self._state, sub, strict=True):
+                    s[rows] = v
             self._fresh[rows] = False
         y, h1, c1, h2 = self._step(xs, *self._state)
         self._state = [h1, c1, h2]

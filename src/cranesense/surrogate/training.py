@@ -29,8 +29,9 @@ import numpy as np
 import torch
 from torch import nn
 
-from cranesense.surrogate.dataset import Dataset, Split, split_runs
+from cranesense.surrogate.dataset import Dataset, Split, before_impact, split_runs
 from cranesense.surrogate.features import (
+    CORNER_OUTPUTS,
     DEFAULT_LIFT_TOLERANCE,
     EVENT_OUTPUTS,
     encode,
@@ -40,6 +41,13 @@ from cranesense.surrogate.features import (
 )
 from cranesense.surrogate.network import PRESETS, Architecture, SurrogateNet
 from cranesense.surrogate.scaler import MinMaxScaler
+from cranesense.surrogate.sway import SWAY_COLUMNS, PortalSway, SwayFilter, missing_channels
+
+IMPACTS: tuple[str, ...] = ("keep", "cut")
+"""Values of ``impacts``: train on whole runs, or on each run up to its first buffer contact."""
+SWAY_INPUTS: tuple[str, ...] = ("auto", "on", "off")
+"""Values of ``sway_inputs``: on where the model learns the corner loads of a crane with a
+portal (``auto``), always (``on``: an error where impossible), never (``off``)."""
 
 TRAINING_DEFAULTS: dict[str, dict[str, float]] = {
     # Adam at the paper's 1e-5 moves the weights too little in 5,000 iterations (it was still
@@ -148,12 +156,24 @@ class SurrogateRegressor:
         Stop after this many seconds of training (None: no limit).
     grad_clip
         Largest gradient norm.
+    sway_inputs
+        ``"auto"``, ``"on"`` or ``"off"``: feed the portal's sway responses
+        (:mod:`cranesense.surrogate.sway`) as extra inputs; ``auto`` where the model learns
+        the corner loads of a crane with a portal.
+    impacts
+        ``"keep"`` (whole runs) or ``"cut"``: each run ends before a carriage's first
+        end-buffer contact (:func:`~cranesense.surrogate.dataset.before_impact`; the dataset
+        must be read with its buffer forces). The storm criteria judge a carriage running
+        into its buffers, and an impact's loads, tens of times the crane's weight, would
+        swamp what the network learns of operation. Scoring cuts the same way.
 
     Attributes
     ----------
     features_, inputs_, outputs_ : tuple[str, ...]
         Dataset channels fed in, the network's encoded input columns, the outputs (the six of
         :data:`~cranesense.surrogate.features.OUTPUTS`, then any corner loads).
+    sway_ : PortalSway or None
+        The portal's modes behind the sway input columns (None: no such columns).
     arch_ : Architecture
     net_ : SurrogateNet
     input_scaler_, output_scaler_ : MinMaxScaler
@@ -196,6 +216,8 @@ class SurrogateRegressor:
         n_threads: int | None = None,
         max_time: float | None = None,
         grad_clip: float = 1.0,
+        sway_inputs: str = "auto",
+        impacts: str = "keep",
     ) -> None:
         self.preset = preset
         self.features = features
@@ -220,6 +242,8 @@ class SurrogateRegressor:
         self.n_threads = n_threads
         self.max_time = max_time
         self.grad_clip = grad_clip
+        self.sway_inputs = sway_inputs
+        self.impacts = impacts
 
     def get_params(self) -> dict[str, Any]:
         """The constructor arguments."""
@@ -259,26 +283,26 @@ class SurrogateRegressor:
             Called with a :class:`TrainProgress` after every iteration.
         """
         r = self._resolved()
+        dataset = self.usable_runs(dataset)
         self.features_ = resolve_features(self.features)
-        self.inputs_ = encoded_names(self.features_)
         self.outputs_ = outputs = resolve_outputs(self.outputs, dataset.channels)
         missing = [c for c in (*self.features_, *outputs) if c not in dataset.channels]
         if missing:
             raise ValueError(f"dataset {dataset.path} lacks channel(s) {', '.join(missing)}")
+        self.sway_ = self._sway(dataset)
+        self.sample_rate_ = dataset.sample_rate
+        self.inputs_ = encoded_names(self.features_) + (SWAY_COLUMNS if self.sway_ else ())
         self.split_ = split or split_runs(
             dataset.runs, self.test_fraction, self.val_fraction, self.seed
         )
         self.spec_hash_ = dataset.spec_hash
         self.dataset_fingerprint_ = dataset.fingerprint
         self.dataset_manifest_ = dataset.manifest
-        self.sample_rate_ = dataset.sample_rate
         self.arch_ = Architecture(
             len(self.inputs_), len(outputs), r["lstm_size"], r["gru_size"], r["dropout"]
         )
 
-        x_train = [
-            encode(a, self.features_) for a in dataset.arrays(self.features_, self.split_.train)
-        ]
+        x_train = [self.encode_run(a) for a in dataset.arrays(self.features_, self.split_.train)]
         y_train = dataset.arrays(outputs, self.split_.train)
         self.input_scaler_ = MinMaxScaler().fit(x_train)
         # the lift is micrometres of contact jitter unless a wheel lifts: scale it no finer than
@@ -288,7 +312,7 @@ class SurrogateRegressor:
         self.output_scaler_ = MinMaxScaler(min_span=span).fit(y_train)
         xt, mt = _pad([self.input_scaler_.transform(a) for a in x_train])
         yt, _ = _pad([self.output_scaler_.transform(a) for a in y_train])
-        x_val = [encode(a, self.features_) for a in dataset.arrays(self.features_, self.split_.val)]
+        x_val = [self.encode_run(a) for a in dataset.arrays(self.features_, self.split_.val)]
         xv, mv = _pad([self.input_scaler_.transform(a) for a in x_val], self.warmup)
         yv, _ = _pad(
             [self.output_scaler_.transform(a) for a in dataset.arrays(outputs, self.split_.val)],
@@ -414,13 +438,54 @@ class SurrogateRegressor:
             count += w
         return total / max(count, 1.0)
 
+    def usable_runs(self, dataset: Dataset) -> Dataset:
+        """``dataset`` as this estimator trains and scores on it (see ``impacts``)."""
+        if self.impacts not in IMPACTS:
+            raise ValueError(
+                f"impacts: unknown value {self.impacts!r}; choose one of {', '.join(IMPACTS)}"
+            )
+        return before_impact(dataset) if self.impacts == "cut" else dataset
+
+    def _sway(self, dataset: Dataset) -> PortalSway | None:
+        """The portal's modes when the sway inputs are on for this fit, else None."""
+        if self.sway_inputs not in SWAY_INPUTS:
+            raise ValueError(
+                f"sway_inputs: unknown value {self.sway_inputs!r}; choose one of "
+                f"{', '.join(SWAY_INPUTS)}"
+            )
+        if self.sway_inputs == "off":
+            return None
+        sway = PortalSway.from_manifest(dataset.manifest)
+        missing = missing_channels(self.features_)
+        if self.sway_inputs == "on":
+            if sway is None:
+                raise ValueError(f"sway_inputs: dataset {dataset.path}'s crane has no portal")
+            if missing:
+                raise ValueError(f"sway_inputs: the features lack {', '.join(missing)}")
+            return sway
+        corners = any(name in CORNER_OUTPUTS for name in self.outputs_)
+        return sway if corners and not missing else None
+
+    def encode_run(self, x: np.ndarray) -> np.ndarray:
+        """One run's raw channels ``(T, len(features_))`` -> its network inputs, unscaled
+        (angles as cosine and sine, then the sway columns from rest at the first sample)."""
+        out = encode(x, self.features_)
+        if getattr(self, "sway_", None) is None:
+            return out
+        return np.concatenate([out, self.sway_filter().run(x)], axis=-1)
+
+    def sway_filter(self) -> SwayFilter | None:
+        """A fresh streaming filter of this model's sway columns (None without them)."""
+        sway = getattr(self, "sway_", None)
+        return None if sway is None else SwayFilter(sway, self.features_, self.sample_rate_)
+
     # ----------------------------------------------------------------------------- predicting
     def _check_fitted(self) -> None:
         if not hasattr(self, "net_"):
             raise RuntimeError("this SurrogateRegressor is not fitted yet; call fit() or load()")
 
     def _scaled_inputs(self, runs: list[np.ndarray]) -> list[np.ndarray]:
-        return [self.input_scaler_.transform(encode(a, self.features_)) for a in runs]
+        return [self.input_scaler_.transform(self.encode_run(a)) for a in runs]
 
     def predict(self, runs: list[np.ndarray], batch_size: int = 32) -> list[np.ndarray]:
         """Outputs ``(T_r, len(outputs_))`` [SI] of each run from its raw inputs

@@ -1,0 +1,82 @@
+"""Runs ending before a carriage's first end-buffer contact (``impacts="cut"``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cranesense.surrogate import (
+    IMPACT_CHANNELS,
+    Dataset,
+    DatasetError,
+    SurrogateRegressor,
+    before_impact,
+    evaluate,
+    read_dataset,
+)
+from tests.surrogate.conftest import CHANNELS, TINY
+
+NAMES = ("wheel_load_FL", *IMPACT_CHANNELS)
+
+
+def _dataset(forces: list[np.ndarray], manifest: dict | None = None) -> Dataset:
+    """Runs 0.. with a load column and the two buffer forces (trolley, gantry)."""
+    data, times = [], []
+    for k, f in enumerate(forces):
+        n = f.shape[0]
+        data.append(np.column_stack([np.full(n, 1e5 + k), f]))
+        times.append(np.arange(n) * 0.02)
+    return Dataset(
+        path=Path("synthetic"),
+        manifest=manifest if manifest is not None else {"columns": list(NAMES)},
+        fingerprint="f",
+        runs=np.arange(len(forces), dtype=np.int64),
+        channels=NAMES,
+        data=tuple(data),
+        time=tuple(times),
+        nominal=np.arange(len(forces) * 4, dtype=float).reshape(-1, 4),
+    )
+
+
+def test_runs_end_before_the_first_contact_of_either_buffer():
+    calm = np.zeros((50, 2))
+    trolley = np.zeros((50, 2))
+    trolley[30:, 0] = 2e5
+    gantry = np.zeros((50, 2))
+    gantry[12, 1] = -1.0  # a pull counts as contact too
+    at_once = np.zeros((50, 2))
+    at_once[1:, 0] = 5e4
+    cut = before_impact(_dataset([calm, trolley, gantry, at_once]))
+    # run 3 meets its buffer at its second sample: nothing left worth learning
+    assert cut.runs.tolist() == [0, 1, 2]
+    assert [a.shape[0] for a in cut.data] == [50, 30, 12]
+    assert [t.shape[0] for t in cut.time] == [50, 30, 12]
+    assert all(np.all(a[:, 1:] == 0.0) for a in cut.data)
+    np.testing.assert_array_equal(cut.nominal, np.arange(12, dtype=float).reshape(3, 4))
+    assert cut.data[2][0, 0] == 1e5 + 2  # the rows are the run's own
+
+
+def test_a_dataset_read_without_its_buffer_forces_is_refused_and_one_without_is_whole():
+    ds = _dataset([np.zeros((10, 2))])
+    blind = Dataset(**{**ds.__dict__, "channels": ("wheel_load_FL",)})
+    blind = Dataset(**{**blind.__dict__, "data": tuple(a[:, :1] for a in ds.data)})
+    with pytest.raises(DatasetError, match="buffer_force_trolley"):
+        before_impact(blind)
+    older = Dataset(**{**blind.__dict__, "manifest": {"columns": ["wheel_load_FL"]}})
+    assert before_impact(older) is older
+
+
+def test_a_model_that_cuts_trains_and_scores_on_the_runs_before_impact(dataset_dir):
+    data = read_dataset(dataset_dir, CHANNELS, optional=IMPACT_CHANNELS)
+    cut = before_impact(data)
+    model = SurrogateRegressor(impacts="cut", max_iter=3, seed=0, **TINY).fit(data)
+    every = np.concatenate([model.split_.train, model.split_.val, model.split_.test])
+    assert np.array_equal(np.sort(every), cut.runs)
+    ev = evaluate(model, data, mc_samples=0)
+    assert ev.runs == model.split_.test.tolist()
+    for trace in ev.traces.values():
+        assert trace.time.size == cut.data[int(cut.index(np.array([trace.run]))[0])].shape[0]
+    with pytest.raises(ValueError, match="impacts"):
+        SurrogateRegressor(impacts="sometimes", max_iter=1, **TINY).fit(data)
