@@ -53,6 +53,7 @@ def write_dataset(
             rope_length=float(design["rope_length"][i]),
             output_rate=output_rate,
             ramp=min(3.0, duration / 2),
+            trolley_position=float(design.get("trolley_position", np.zeros(n))[i]),
         )
         for i in range(n)
     ]

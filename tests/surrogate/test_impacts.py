@@ -17,6 +17,7 @@ from cranesense.surrogate import (
     read_dataset,
 )
 from tests.surrogate.conftest import CHANNELS, TINY
+from tests.surrogate.datasets import write_dataset
 
 NAMES = ("wheel_load_FL", *IMPACT_CHANNELS)
 
@@ -68,15 +69,53 @@ def test_a_dataset_read_without_its_buffer_forces_is_refused_and_one_without_is_
     assert before_impact(older) is older
 
 
-def test_a_model_that_cuts_trains_and_scores_on_the_runs_before_impact(dataset_dir):
-    data = read_dataset(dataset_dir, CHANNELS, optional=IMPACT_CHANNELS)
+@pytest.fixture(scope="module")
+def impact_dir(tmp_path_factory) -> Path:
+    """Six 4 s runs: three trolleys start near +x end of travel in a strong wind towards it and
+    reach the buffer (at about 1.1-1.5 s), three stay clear."""
+    n = 6
+    design = {
+        "trolley_torque": np.full(n, 13000.0),
+        "payload_mass": np.full(n, 10000.0),
+        "wind_speed": np.array([35.0, 30.0, 33.0, 12.0, 14.0, 10.0]),
+        "wind_direction": np.zeros(n),
+        "rope_length": np.full(n, 10.0),
+        "trolley_position": np.array([5.7, 5.5, 5.6, 0.0, -1.0, 1.0]),
+    }
+    return write_dataset(tmp_path_factory.mktemp("impact") / "ds", design)
+
+
+def test_a_model_that_cuts_trains_and_scores_on_the_runs_before_impact(impact_dir):
+    data = read_dataset(impact_dir, CHANNELS, optional=IMPACT_CHANNELS)
     cut = before_impact(data)
+    lengths = [a.shape[0] for a in cut.data]
+    assert all(n < 101 for n in lengths[:3]) and lengths[3:] == [101] * 3
     model = SurrogateRegressor(impacts="cut", max_iter=3, seed=0, **TINY).fit(data)
     every = np.concatenate([model.split_.train, model.split_.val, model.split_.test])
     assert np.array_equal(np.sort(every), cut.runs)
+    # the output scaler saw no impact: its range is that of the runs before the buffers
+    whole = SurrogateRegressor(max_iter=1, seed=0, **TINY).fit(data)
+    assert model.output_scaler_.data_max_[0] < whole.output_scaler_.data_max_[0]
     ev = evaluate(model, data, mc_samples=0)
     assert ev.runs == model.split_.test.tolist()
     for trace in ev.traces.values():
         assert trace.time.size == cut.data[int(cut.index(np.array([trace.run]))[0])].shape[0]
     with pytest.raises(ValueError, match="impacts"):
         SurrogateRegressor(impacts="sometimes", max_iter=1, **TINY).fit(data)
+
+
+def test_the_retraining_history_is_the_training_runs_cut_as_the_model_was(impact_dir):
+    from cranesense.fusion.retrain import load_history
+
+    data = read_dataset(impact_dir, CHANNELS, optional=IMPACT_CHANNELS)
+    model = SurrogateRegressor(impacts="cut", outputs="trolley", max_iter=2, seed=0, **TINY)
+    model.fit(data)
+    cut = before_impact(data)
+    xs, ys = load_history(model, impact_dir, runs=3)
+    want = model.split_.train[:3]
+    assert len(xs) == len(ys) == 3
+    for x, y, run in zip(xs, ys, want, strict=True):
+        n = cut.data[int(cut.index(np.array([run]))[0])].shape[0]
+        assert x.shape == (n, len(model.features_)) and y.shape == (n, len(model.outputs_))
+        np.testing.assert_array_equal(x, cut.arrays(model.features_, np.array([run]))[0])
+        np.testing.assert_array_equal(y, cut.arrays(model.outputs_, np.array([run]))[0])

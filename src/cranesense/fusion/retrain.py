@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cranesense.fusion.verify import project_on_balance
-from cranesense.surrogate import SurrogateRegressor, read_dataset
+from cranesense.surrogate import IMPACT_CHANNELS, SurrogateRegressor, read_dataset
 
 log = logging.getLogger(__name__)
 
@@ -272,11 +272,13 @@ def load_history(
     else from the first runs of ``folder``. Raises
     :class:`~cranesense.surrogate.DatasetError` for a folder that is not a usable dataset.
     """
-    ds = read_dataset(folder, (*model.features_, *model.outputs_))
+    # cut where the model was cut: its training runs end before a buffer impact
+    ds = model.usable_runs(
+        read_dataset(folder, (*model.features_, *model.outputs_), optional=IMPACT_CHANNELS)
+    )
     same = ds.fingerprint == model.dataset_fingerprint_
-    k = len(model.features_)
-    idx = ds.index(model.split_.train if same else None)[:runs]
-    return [ds.data[i][:, :k] for i in idx], [ds.data[i][:, k:] for i in idx]
+    chosen = (model.split_.train[np.isin(model.split_.train, ds.runs)] if same else ds.runs)[:runs]
+    return ds.arrays(model.features_, chosen), ds.arrays(model.outputs_, chosen)
 
 
 def _low_priority_worker() -> None:
