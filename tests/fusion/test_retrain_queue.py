@@ -29,6 +29,12 @@ def canned(job: RetrainJob) -> RetrainResult:
     return RetrainResult(job.model, 0.5, 0.1, np.zeros(6), job.iterations, 0.0, 1, 1)
 
 
+def scheduling(job: RetrainJob) -> RetrainResult:
+    """A trainer that reports the worker's scheduling policy and niceness as its iterations."""
+    policy = os.sched_getscheduler(0) if hasattr(os, "sched_getscheduler") else -1
+    return RetrainResult(job.model, 0.5, 0.1, np.zeros(6), policy * 100 + os.nice(0), 0.0, 1, 1)
+
+
 def job(model, iterations=1):
     return RetrainJob(model=model, moves=[], nominal=np.ones(4), iterations=iterations)
 
@@ -80,6 +86,19 @@ def test_a_dead_worker_is_restarted_and_polling_never_waits(tiny_model):
     assert isinstance(got[2], RetrainResult) and got[2].iterations == 3
     assert queue.restarts == 1
     assert polls > 10  # the loop kept polling while the worker died and came back
+
+
+def test_the_worker_runs_only_on_time_the_service_leaves(tiny_model):
+    queue = RetrainQueue("process", scheduling)
+    queue.start()
+    queue.submit(1, job(tiny_model))
+    queue.wait(120)
+    got = dict(queue.poll())
+    queue.close()
+    policy, niceness = divmod(got[1].iterations, 100)
+    assert niceness == min(19, os.nice(0) + 10)
+    if hasattr(os, "SCHED_IDLE"):
+        assert policy == os.SCHED_IDLE
 
 
 def test_a_result_from_the_shared_worker_is_swapped_in(tiny_model):

@@ -23,6 +23,14 @@ def _cache() -> Path:
     return Path(root) / "cranesense" / "fusion"
 
 
+def _params(model: Path) -> dict:
+    """The constructor parameters in a model folder's ``model.json`` ({} if unreadable)."""
+    try:
+        return dict(json.loads((model / "model.json").read_text()).get("params", {}))
+    except (OSError, ValueError, TypeError, AttributeError):
+        return {}
+
+
 def _default_model(log) -> tuple[Path, Path]:
     """A small ``fast`` model on a 200-run hypercube, made once into the cache folder."""
     cache = _cache()
@@ -44,7 +52,7 @@ def _default_model(log) -> tuple[Path, Path]:
         ]
         if subprocess.run(cmd, stdout=subprocess.DEVNULL).returncode != 0:
             fail(f"could not simulate the training design into {data}")
-    if not (model / "model.json").is_file():
+    if _params(model).get("impacts") != "cut":  # none yet, or one trained on whole runs
         from cranesense.surrogate import train_fast
 
         log.print(f"no --model: training a fast surrogate into {model} (once, about 4 min)")

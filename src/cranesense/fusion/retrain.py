@@ -282,10 +282,21 @@ def load_history(
 
 
 def _low_priority_worker() -> None:
+    """Retraining only on CPU time the verdict path leaves over.
+
+    Linux's SCHED_IDLE class (no privilege needed) runs the worker only when no normal task
+    wants the core and gives the core back at once when one wakes; a niced task still takes
+    its share and delays a waking service by a scheduler slice. Elsewhere: nice 10.
+    """
     try:
         os.nice(10)
     except OSError:  # pragma: no cover - not permitted on some systems
         pass
+    if hasattr(os, "SCHED_IDLE"):
+        try:
+            os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+        except OSError:  # pragma: no cover - refused by a container's policy
+            pass
     import torch
 
     torch.set_num_threads(1)

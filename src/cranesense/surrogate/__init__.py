@@ -96,14 +96,23 @@ def train_fast(
     max_time: float = 120.0,
     callback: Callable[[TrainProgress], None] | None = None,
     features: str = "table1",
+    impacts: str = "cut",
 ) -> Path:
     """A ``fast``-preset model for demos: at most ``max_time`` seconds of training.
 
     It learns the corner loads too where the dataset has them; ``features="table1x"`` feeds it
-    the trolley's position, which the corners need. Returns the model folder, ready for
-    ``Stepper(load_model(path))``.
+    the trolley's position, which the corners need. Runs end before a buffer impact unless
+    ``impacts="keep"``. Returns the model folder, ready for ``Stepper(load_model(path))``.
     """
-    train(dataset_dir, out_dir, callback, preset="fast", features=features, max_time=max_time)
+    train(
+        dataset_dir,
+        out_dir,
+        callback,
+        preset="fast",
+        features=features,
+        max_time=max_time,
+        impacts=impacts,
+    )
     return Path(out_dir)
 
 
