@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import gc
 import json
 import math
 import os
@@ -77,6 +78,29 @@ def _service(bank, crane, folder: Path) -> tuple[RecordingService, StoreProcess]
     return RecordingService(bank, crane, store, config), store
 
 
+class FullCollections:
+    """Wall-clock spans of the interpreter's full (generation 2) garbage collections."""
+
+    def __init__(self) -> None:
+        self.spans: list[tuple[float, float]] = []
+        self._start = 0.0
+
+    def __call__(self, phase: str, info: dict) -> None:
+        if info.get("generation") != 2:
+            return
+        if phase == "start":
+            self._start = time.perf_counter()
+        else:
+            self.spans.append((self._start, time.perf_counter()))
+
+    def __enter__(self) -> FullCollections:
+        gc.callbacks.append(self)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        gc.callbacks.remove(self)
+
+
 async def settlement(
     model, crane, history, faults, duration, onset, speed, folder, background: int = 0
 ) -> dict:
@@ -101,8 +125,9 @@ async def settlement(
         )  # fmt: skip
         await asyncio.sleep(20.0)  # the plant is simulated before it sends
     wall = time.perf_counter()
-    sent = await emulator.play(service.listen_address, speed=speed)
-    await asyncio.sleep(0.5)
+    with FullCollections() as collections:
+        sent = await emulator.play(service.listen_address, speed=speed)
+        await asyncio.sleep(0.5)
     latency = service.latency_quantiles()
     if others is not None:
         others.kill()
@@ -140,6 +165,7 @@ async def settlement(
 
     worst = sorted(service.timeline, key=lambda x: -x[1])[:5]
     t_wall0 = service.timeline[0][0]
+    full_gc = [(round(a - t_wall0, 2), round(1e3 * (b - a), 1)) for a, b in collections.spans]
     after = (t >= (swapped if swapped is not None else onset)) & run.faulty[j]
     return {
         "fault": faults,
@@ -162,6 +188,8 @@ async def settlement(
         "latency_p99_ms_retraining": p99(busy),
         "latency_p99_ms_not_retraining": p99(~busy),
         "worst_latencies": [(round(w - t_wall0, 2), round(1e3 * v, 1), r) for w, v, r in worst],
+        # (seconds from the first verdict, milliseconds): a stall that is a full collection
+        "full_collections": full_gc,
     }
 
 

@@ -7,6 +7,7 @@ import pytest
 
 from cranesense.fusion.surrogate_estimator import SurrogateEstimator
 from cranesense.surrogate import (
+    CORNER_OUTPUTS,
     FEATURE_SETS,
     OUTPUTS,
     ArtifactError,
@@ -18,14 +19,24 @@ from cranesense.surrogate import (
 from tests.surrogate.datasets import PAPER_BOUNDS, lhs, write_dataset
 
 
-@pytest.fixture(scope="module")
-def model(tmp_path_factory):
+@pytest.fixture(scope="module", params=["trolley", "portal"])
+def model(request, tmp_path_factory):
+    """The six trolley outputs, or the corners too with the portal's sway inputs."""
     folder = tmp_path_factory.mktemp("data") / "lhs6"
     write_dataset(folder, lhs(6, PAPER_BOUNDS, seed=5), duration=2.0, output_rate=25.0)
-    data = read_dataset(folder, (*FEATURE_SETS["table1"], *OUTPUTS))
-    return SurrogateRegressor(
-        lstm_size=12, gru_size=6, batch_size=4, chunk_length=25, n_threads=1, max_iter=5, seed=2
+    data = read_dataset(folder, (*FEATURE_SETS["table1"], *OUTPUTS), optional=CORNER_OUTPUTS)
+    fitted = SurrogateRegressor(
+        outputs=request.param,
+        lstm_size=12,
+        gru_size=6,
+        batch_size=4,
+        chunk_length=25,
+        n_threads=1,
+        max_iter=5,
+        seed=2,
     ).fit(data)
+    assert (fitted.sway_ is not None) == (request.param == "portal")
+    return fitted
 
 
 def inputs(model, steps, seed):
