@@ -30,6 +30,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from array import array
 from pathlib import Path
 
 import numpy as np
@@ -51,14 +52,17 @@ class RecordingService(CraneService):
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
         self.record: dict[int, list[tuple[float, np.ndarray, np.ndarray]]] = {}
-        self.timeline: list[tuple[float, float, bool]] = []  # wall, latency, retraining
+        # wall, latency, retraining per verdict: in arrays of machine numbers, since a list of
+        # a million tuples makes the interpreter's full collections (and so the stalls) long
+        self.timeline = (array("d"), array("d"), array("b"))
         self._retraining = False
 
     def _fusion_verdict(self, cid, f, *args):
-        est = f.estimate
-        self.record.setdefault(cid, []).append(
-            (est.time, est.wheel_loads.copy(), est.surrogate[:4].copy())
-        )
+        if cid == 1:  # the settlement crane
+            est = f.estimate
+            self.record.setdefault(cid, []).append(
+                (est.time, est.wheel_loads.copy(), est.surrogate[:4].copy())
+            )
         if cid == 1:  # the settlement crane's retraining, whichever crane's verdict follows
             self._retraining = f.retraining
         return super()._fusion_verdict(cid, f, *args)
@@ -68,7 +72,12 @@ class RecordingService(CraneService):
         before = self.metrics.counts.latency_sum
         super()._emit(*args, **kwargs)
         if self.metrics.counts.latency_sum != before:
-            self.timeline.append((time.perf_counter(), self._latencies[-1], self._retraining))
+            for column, value in zip(
+                self.timeline,
+                (time.perf_counter(), self._latencies[-1], self._retraining),
+                strict=True,
+            ):
+                column.append(value)
 
 
 def _service(bank, crane, folder: Path) -> tuple[RecordingService, StoreProcess]:
@@ -157,14 +166,15 @@ async def settlement(
         return None
 
     detected, swapped = when("drift"), when("swapped")
-    lat = np.array([x[1] for x in service.timeline])
-    busy = np.array([x[2] for x in service.timeline])
+    walls = np.frombuffer(service.timeline[0], dtype=np.float64)
+    lat = np.frombuffer(service.timeline[1], dtype=np.float64)
+    busy = np.frombuffer(service.timeline[2], dtype=np.int8).astype(bool)
 
     def p99(sel: np.ndarray) -> float | None:
         return 1e3 * float(np.quantile(lat[sel], 0.99)) if sel.any() else None
 
-    worst = sorted(service.timeline, key=lambda x: -x[1])[:5]
-    t_wall0 = service.timeline[0][0]
+    t_wall0 = float(walls[0])
+    worst = [(walls[k], lat[k], bool(busy[k])) for k in np.argsort(-lat)[:5]]
     full_gc = [(round(a - t_wall0, 2), round(1e3 * (b - a), 1)) for a, b in collections.spans]
     after = (t >= (swapped if swapped is not None else onset)) & run.faulty[j]
     return {
@@ -190,6 +200,7 @@ async def settlement(
         "worst_latencies": [(round(w - t_wall0, 2), round(1e3 * v, 1), r) for w, v, r in worst],
         # (seconds from the first verdict, milliseconds): a stall that is a full collection
         "full_collections": full_gc,
+        "tracked_objects": len(gc.get_objects()),
     }
 
 
