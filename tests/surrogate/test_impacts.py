@@ -11,6 +11,7 @@ from cranesense.surrogate import (
     IMPACT_CHANNELS,
     Dataset,
     DatasetError,
+    Split,
     SurrogateRegressor,
     before_impact,
     evaluate,
@@ -119,3 +120,16 @@ def test_the_retraining_history_is_the_training_runs_cut_as_the_model_was(impact
         assert x.shape == (n, len(model.features_)) and y.shape == (n, len(model.outputs_))
         np.testing.assert_array_equal(x, cut.arrays(model.features_, np.array([run]))[0])
         np.testing.assert_array_equal(y, cut.arrays(model.outputs_, np.array([run]))[0])
+
+
+def test_a_given_split_loses_the_runs_that_are_cut_to_nothing(impact_dir):
+    data = read_dataset(impact_dir, CHANNELS, optional=IMPACT_CHANNELS)
+    # run 3 meets a buffer at its second sample: nothing of it is left to learn
+    hit = data.data[3].copy()
+    hit[1:, data.channels.index("buffer_force_trolley")] = 1e5
+    data = Dataset(**{**data.__dict__, "data": (*data.data[:3], hit, *data.data[4:])})
+    assert before_impact(data).runs.tolist() == [0, 1, 2, 4, 5]
+    split = Split(np.array([0, 1, 3, 4]), np.array([2]), np.array([5]))
+    model = SurrogateRegressor(impacts="cut", max_iter=1, seed=0, **TINY).fit(data, split=split)
+    assert model.split_.train.tolist() == [0, 1, 4]
+    assert model.split_.val.tolist() == [2] and model.split_.test.tolist() == [5]

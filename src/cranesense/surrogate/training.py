@@ -292,6 +292,10 @@ class SurrogateRegressor:
         self.sway_ = self._sway(dataset)
         self.sample_rate_ = dataset.sample_rate
         self.inputs_ = encoded_names(self.features_) + (SWAY_COLUMNS if self.sway_ else ())
+        if split is not None:  # a run cut to nothing (impacts="cut") leaves the given split
+            split = Split(
+                *(r[np.isin(r, dataset.runs)] for r in (split.train, split.val, split.test))
+            )
         self.split_ = split or split_runs(
             dataset.runs, self.test_fraction, self.val_fraction, self.seed
         )
