@@ -47,7 +47,8 @@ def tiny_model(fusion_dataset):
 
 @pytest.fixture(scope="session")
 def tiny_corner_model(fusion_dataset):
-    """:func:`tiny_model` with the portal's corner loads after its six outputs: ten outputs."""
+    """:func:`tiny_model` with the portal's corner loads after its six outputs (ten outputs),
+    the trolley's position among its inputs (``table1x``) and the portal's sway inputs."""
     from cranesense.surrogate import (
         CORNER_OUTPUTS,
         FEATURE_SETS,
@@ -57,12 +58,20 @@ def tiny_corner_model(fusion_dataset):
     )
 
     data = read_dataset(
-        fusion_dataset, (*FEATURE_SETS["table1"], *OUTPUTS), optional=CORNER_OUTPUTS
+        fusion_dataset, (*FEATURE_SETS["table1x"], *OUTPUTS), optional=CORNER_OUTPUTS
     )
     model = SurrogateRegressor(
-        lstm_size=8, gru_size=4, batch_size=4, chunk_length=50, n_threads=1, max_iter=4, seed=1
+        features="table1x",
+        lstm_size=8,
+        gru_size=4,
+        batch_size=4,
+        chunk_length=50,
+        n_threads=1,
+        max_iter=4,
+        seed=1,
     ).fit(data)
     assert model.outputs_ == (*OUTPUTS, *CORNER_OUTPUTS)
+    assert model.features_[-1] == "trolley_x" and model.sway_ is not None
     return model
 
 

@@ -76,6 +76,10 @@ SENSORS: tuple[SensorSpec, ...] = (
     SensorSpec("rope_length", 50.0, 0.005, 20.0, "hoist drum encoder: 5 mm (assumed)"),
     SensorSpec("lateral_offset", 50.0, 0.5e-3, 10e-3, _LASER),
     *(SensorSpec(f"rail_gap_{w}", 50.0, 0.5e-3, 10e-3, _LASER) for w in WHEELS),
+    # last, so that the other sensors' noise draws stay as they were
+    SensorSpec(
+        "trolley_x", 50.0, 0.005, 12.0, "trolley position: absolute encoder, 5 mm (assumed)"
+    ),
 )
 """The crane's sensors. The gap sensors are zeroed at commissioning on level track, so they
 read the wheel's height above its rail without a mounting offset."""

@@ -44,6 +44,8 @@ PROCESS: dict[str, float] = {
     "rail_gap_FR": 0.5e-3,
     "rail_gap_RL": 0.5e-3,
     "rail_gap_RR": 0.5e-3,
+    # a runaway trolley covers 0.12 m per 50 Hz step at 6 m/s: 1 m/sqrt(s) is 0.14 m per step
+    "trolley_x": 1.0,
 }
 """Random-walk process standard deviation per square-root second of each channel [SI/sqrt(s)]."""
 SWING_ACCEL = 0.5
