@@ -7,7 +7,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cranesense.surrogate import FEATURE_SETS, OUTPUTS, SurrogateRegressor, read_dataset, save_model
+from cranesense.surrogate import (
+    CORNER_OUTPUTS,
+    FEATURE_SETS,
+    OUTPUTS,
+    SurrogateRegressor,
+    read_dataset,
+    save_model,
+)
 from tests.surrogate.datasets import PAPER_BOUNDS, lhs, write_dataset
 
 N_RUNS = 12
@@ -29,6 +36,12 @@ def other_dataset_dir(tmp_path_factory) -> Path:
     return write_dataset(
         folder, lhs(4, PAPER_BOUNDS, seed=9), duration=4.0, output_rate=25.0, seed=9
     )
+
+
+@pytest.fixture(scope="session")
+def corner_dataset(dataset_dir):
+    """The same runs with the trolley position among the channels and the corner loads."""
+    return read_dataset(dataset_dir, (*FEATURE_SETS["table1x"], *OUTPUTS), optional=CORNER_OUTPUTS)
 
 
 @pytest.fixture(scope="session")

@@ -29,11 +29,6 @@ TABLE1X = FEATURE_SETS["table1x"]
 
 
 @pytest.fixture(scope="module")
-def corner_dataset(dataset_dir):
-    return read_dataset(dataset_dir, (*TABLE1X, *OUTPUTS), optional=CORNER_OUTPUTS)
-
-
-@pytest.fixture(scope="module")
 def corner_model(corner_dataset):
     return SurrogateRegressor(features="table1x", max_iter=30, seed=2, **TINY).fit(corner_dataset)
 

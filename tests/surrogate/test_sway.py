@@ -9,13 +9,10 @@ import numpy as np
 import pytest
 
 from cranesense.surrogate import (
-    CORNER_OUTPUTS,
     FEATURE_SETS,
-    OUTPUTS,
     Stepper,
     SurrogateRegressor,
     load_model,
-    read_dataset,
     save_model,
 )
 from cranesense.surrogate.sway import SWAY_CHANNELS, SWAY_COLUMNS, PortalSway, SwayFilter
@@ -113,11 +110,6 @@ def test_bad_modes_and_missing_channels_are_refused():
     with pytest.raises(ValueError, match="gantry_speed"):
         SwayFilter(MODES, tuple(c for c in TABLE1X if c != "gantry_speed"), RATE)
     assert PortalSway.from_manifest({"crane_spec": {"trolley": {}}}) is None
-
-
-@pytest.fixture(scope="module")
-def corner_dataset(dataset_dir):
-    return read_dataset(dataset_dir, (*TABLE1X, *OUTPUTS), optional=CORNER_OUTPUTS)
 
 
 @pytest.fixture(scope="module")

@@ -24,10 +24,12 @@ def _cache() -> Path:
 
 
 def _params(model: Path) -> dict:
-    """The constructor parameters in a model folder's ``model.json`` ({} if unreadable)."""
+    """The constructor parameters of a model folder ({} where there is no readable model)."""
+    from cranesense.surrogate.artifact import ArtifactError, read_meta
+
     try:
-        return dict(json.loads((model / "model.json").read_text()).get("params", {}))
-    except (OSError, ValueError, TypeError, AttributeError):
+        return dict(read_meta(model).get("params", {}))
+    except ArtifactError:
         return {}
 
 

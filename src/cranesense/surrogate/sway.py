@@ -25,6 +25,7 @@ import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
+from scipy.signal import lfilter
 
 SWAY_COLUMNS: tuple[str, ...] = (
     "sway_x(wind)",
@@ -172,8 +173,6 @@ class SwayFilter:
         u = self.sway.drives(np.asarray(x, dtype=np.float64), self.features)
         if u.shape[0] == 0:
             return u
-        from scipy.signal import lfilter
-
         zi = self._rest(u[0])
         return np.column_stack(
             [lfilter(self._b[j], self._a[j], u[:, j], zi=zi[j])[0] for j in range(u.shape[1])]
