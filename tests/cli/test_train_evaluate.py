@@ -92,6 +92,13 @@ def test_user_mistakes_are_one_line_errors(trained, data, tmp_path):
     (tmp_path / "busy" / "notes.txt").write_text("keep me")
     r = runner.invoke(app, ["train", str(ds), "--out", str(tmp_path / "busy")])
     assert r.exit_code == 2 and "not empty" in _error_line(r)
+    r = runner.invoke(app, ["train", str(ds), "--impacts", "sometimes", "--out", str(tmp_path)])
+    assert r.exit_code == 2 and "--impacts 'sometimes': choose one of keep, cut" in _error_line(r)
+    r = runner.invoke(app, ["train", str(ds), "--sway-inputs", "maybe", "--out", str(tmp_path)])
+    assert r.exit_code == 2 and "choose one of auto, on, off" in _error_line(r)
+    args = ["train", str(ds), "--features", "doe3", "--sway-inputs", "on", "--out", str(tmp_path)]
+    r = runner.invoke(app, args)
+    assert r.exit_code == 2 and "--features doe3 lacks wind_direction" in _error_line(r)
     r = runner.invoke(app, ["evaluate", str(tmp_path / "nomodel"), str(ds)])
     assert r.exit_code == 2 and "no such model folder" in _error_line(r)
     weights = out / "weights.safetensors"

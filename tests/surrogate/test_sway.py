@@ -10,6 +10,8 @@ import pytest
 
 from cranesense.surrogate import (
     FEATURE_SETS,
+    Dataset,
+    DatasetError,
     Stepper,
     SurrogateRegressor,
     load_model,
@@ -131,6 +133,10 @@ def test_a_corner_model_feeds_the_sway_of_its_crane(sway_model, corner_dataset):
         SurrogateRegressor(features="doe3", sway_inputs="on", max_iter=1, **TINY).fit(
             corner_dataset
         )
+    spec = {k: v for k, v in corner_dataset.manifest["crane_spec"].items() if k != "gantry"}
+    no_portal = Dataset(**{**corner_dataset.__dict__, "manifest": {"crane_spec": spec}})
+    with pytest.raises(DatasetError, match="has no portal"):
+        SurrogateRegressor(features="table1x", sway_inputs="on", max_iter=1, **TINY).fit(no_portal)
 
 
 def test_a_sway_model_streams_as_it_predicts_and_round_trips(sway_model, corner_dataset, tmp_path):

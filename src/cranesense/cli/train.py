@@ -124,6 +124,13 @@ def train(
         fail(f"--sway-inputs {sway_inputs!r}: choose one of {', '.join(SWAY_INPUT_NAMES)}")
     if impacts not in IMPACT_NAMES:
         fail(f"--impacts {impacts!r}: choose one of {', '.join(IMPACT_NAMES)}")
+    if sway_inputs == "on":
+        from cranesense.surrogate.features import FEATURE_SETS
+        from cranesense.surrogate.sway import missing_channels
+
+        lack = missing_channels(FEATURE_SETS[features])
+        if lack:
+            fail(f"--sway-inputs on: --features {features} lacks {', '.join(lack)}")
     _check_out(out)
     from cranesense.surrogate import (
         CORNER_OUTPUTS,

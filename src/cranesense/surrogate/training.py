@@ -29,7 +29,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from cranesense.surrogate.dataset import Dataset, Split, before_impact, split_runs
+from cranesense.surrogate.dataset import Dataset, DatasetError, Split, before_impact, split_runs
 from cranesense.surrogate.features import (
     CORNER_OUTPUTS,
     DEFAULT_LIFT_TOLERANCE,
@@ -463,7 +463,7 @@ class SurrogateRegressor:
         missing = missing_channels(self.features_)
         if self.sway_inputs == "on":
             if sway is None:
-                raise ValueError(f"sway_inputs: dataset {dataset.path}'s crane has no portal")
+                raise DatasetError(f"sway_inputs: dataset {dataset.path}'s crane has no portal")
             if missing:
                 raise ValueError(f"sway_inputs: the features lack {', '.join(missing)}")
             return sway
