@@ -90,3 +90,47 @@ def test_nothing_is_judged_without_a_portal_or_its_channels(light):
     loads = sample(dict.fromkeys(CORNERS, 0.0), trolley_x=0.0)
     assert PortalJudge(flat).judge(loads, BEAM) is None
     assert set(CORNER_CHANNELS) <= set(loads)
+
+
+def test_the_batch_judges_every_crane_as_one_by_one(light):
+    # quiet cranes (the array screen), cranes near a limit, lifted corners, a missing corner,
+    # no trolley position, the girder wind alone and no portal channel, in one batch
+    judge = PortalJudge(light)
+    rng = np.random.default_rng(11)
+    values, masses = [], []
+    for k in range(300):
+        x = float(rng.uniform(-2.0, 2.0))
+        mass = float(rng.choice([BEAM, BEAM + 20000.0]))
+        nominal = static_corner_loads(light, x, mass)
+        factor = [1.0] * 8 + [0.0, 0.05, 1.15, 1.25]
+        loads = {c: nominal[c] * float(rng.choice(factor)) for c in CORNERS}
+        loads = {c: v * (1 + float(rng.normal(0, 0.02))) for c, v in loads.items()}
+        kind = k % 10
+        if kind == 7:
+            loads.pop("B2")
+        v = sample(loads) if kind == 8 else sample(loads, trolley_x=x)
+        if kind == 9:
+            v = {GIRDER_WIND: float(rng.uniform(0, 40)), "trolley_x": x} if k % 20 else {}
+        values.append(v)
+        masses.append(mass)
+    got = judge.judge_batch(values, masses)
+    want = [judge.judge(v, m) for v, m in zip(values, masses, strict=True)]
+    assert len(got) == len(want)
+    quiet = 0
+    for g, w in zip(got, want, strict=True):
+        if w is None:
+            assert g is None
+            continue
+        assert (g.verdict, g.criteria, g.messages) == (w.verdict, w.criteria, w.messages)
+        assert g.indicators.keys() == w.indicators.keys()
+        for name, value in w.indicators.items():
+            assert g.indicators[name] == pytest.approx(value, rel=1e-12, abs=1e-9, nan_ok=True)
+        assert g.portal.keys() == w.portal.keys()
+        assert g.portal["lifted"] == w.portal["lifted"]
+        assert g.portal["stability_margin_from"] == w.portal["stability_margin_from"]
+        for c, value in w.portal["corner_load_change"].items():
+            assert g.portal["corner_load_change"][c] == pytest.approx(value, abs=1e-12)
+        quiet += not w.criteria
+    assert 50 < quiet < 290  # both the screen's quick path and the full judgement ran
+    flat = light.model_copy(update={"gantry": light.gantry.model_copy(update={"span": None})})
+    assert PortalJudge(flat).judge_batch(values[:3], masses[:3]) == [None] * 3

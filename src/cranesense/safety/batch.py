@@ -13,6 +13,7 @@ from cranesense.safety.verdict import Verdict
 from cranesense.spec import WHEELS, SafetyLimits
 
 _BY_SEVERITY = {v.severity: v for v in Verdict}
+_DANGER, _WARNING = Verdict.DANGER.severity, Verdict.WARNING.severity
 
 
 def assess_batch(
@@ -54,39 +55,55 @@ def assess_batch(
     warning = warn.any(axis=1)
     quiet = ~(invalid | danger | warning)
     out: list[tuple[Verdict, tuple[str, ...], list[str]]] = []
-    for i, ok in enumerate(quiet.tolist()):
+    if quiet.all():
+        return [(Verdict.SAFE, (), []) for _ in range(len(quiet))]
+    # Python lists, not numpy scalars, inside the per-crane loop: indexing an array costs
+    # about ten times a list's, at every crane's model step
+    quiet_l, invalid_l, danger_l, warning_l = (
+        a.tolist() for a in (quiet, invalid, danger, warning)
+    )
+    lifted_l, alarm_l, warn_l, change_l = (a.tolist() for a in (lifted, alarm, warn, change))
+    lat_l, lift_l = lat.tolist(), lift.tolist()
+    lat_fired_l, lift_fired_l = lat_fired.tolist(), lift_fired.tolist()
+    for i, ok in enumerate(quiet_l):
         if ok:  # most rows of a batch fire nothing: no messages to write
             out.append((Verdict.SAFE, (), []))
             continue
         criteria: list[str] = []
         messages: list[str] = []
         severity = 0
-        if invalid[i]:
+        if invalid_l[i]:
             severity = Verdict.UNKNOWN.severity
             criteria.append("invalid_data")
             messages.append("invalid (non-finite) indicator or nominal load")
         # the gravest first: lift-off, then alarms, then warnings
+        row_lifted, row_alarm, row_warn, row_change = (
+            lifted_l[i],
+            alarm_l[i],
+            warn_l[i],
+            change_l[i],
+        )
         for j, w in enumerate(WHEELS):
-            if lifted[i, j]:
+            if row_lifted[j]:
                 criteria.append("lift_off")
                 messages.append(f"{w} wheel lifted off the rail (load 0 N)")
         for j, w in enumerate(WHEELS):
-            if alarm[i, j]:
+            if row_alarm[j]:
                 criteria.append("wheel_load_alarm")
-                messages.append(f"{w} wheel load {change[i, j]:+.1%} vs nominal (alarm)")
+                messages.append(f"{w} wheel load {row_change[j]:+.1%} vs nominal (alarm)")
         for j, w in enumerate(WHEELS):
-            if warn[i, j]:
+            if row_warn[j]:
                 criteria.append("wheel_load_warning")
-                messages.append(f"{w} wheel load {change[i, j]:+.1%} vs nominal (warning)")
-        if lat_fired[i]:
+                messages.append(f"{w} wheel load {row_change[j]:+.1%} vs nominal (warning)")
+        if lat_fired_l[i]:
             criteria.append("lateral_offset")
-            messages.append(f"lateral offset {lat[i] * 1e3:+.1f} mm beyond the limit")
-        if lift_fired[i]:
+            messages.append(f"lateral offset {lat_l[i] * 1e3:+.1f} mm beyond the limit")
+        if lift_fired_l[i]:
             criteria.append("vertical_lift")
-            messages.append(f"vertical lift {lift[i] * 1e3:.2f} mm beyond the tolerance")
-        if danger[i]:
-            severity = max(severity, Verdict.DANGER.severity)
-        elif warning[i]:
-            severity = max(severity, Verdict.WARNING.severity)
+            messages.append(f"vertical lift {lift_l[i] * 1e3:.2f} mm beyond the tolerance")
+        if danger_l[i]:
+            severity = max(severity, _DANGER)
+        elif warning_l[i]:
+            severity = max(severity, _WARNING)
         out.append((_BY_SEVERITY[severity], tuple(dict.fromkeys(criteria)), messages))
     return out

@@ -419,7 +419,18 @@ def assess_storm_batch(
     flag_list = flags.tolist()
     margin_t, margin_g = margin[:, _T].tolist(), margin[:, _G].tolist()
     gust_list, limit_list = gust.tolist(), limits.tolist()
-    speed, position, gaps = x[:, _SPEED], x[:, _POSITION], x[:, _GAPS]
+    # Python lists, not numpy scalars, in the per-crane loop (an element of an array costs
+    # about ten times a list's); the rows only where a criterion fired
+    fired = [i for i, f in enumerate(flag_list) if f & _FIRED]
+    if fired:
+        rows = np.asarray(fired)
+        speed_l, position_l, gaps_l = (
+            x[rows][:, cols].tolist() for cols in (_SPEED, _POSITION, _GAPS)
+        )
+        brake_l = x[rows][:, _BRAKE].tolist()
+        margin_l, hold_l, force_l = margin[rows].tolist(), hold[rows].tolist(), force[rows].tolist()
+        cycles_l = cycles[rows].tolist()
+        row_of = {i: r for r, i in enumerate(fired)}
     out: list[StormResult] = []
     for i in range(n):
         f = flag_list[i]
@@ -434,6 +445,8 @@ def assess_storm_batch(
         if not f & _FIRED:  # most rows of a batch fire nothing: no messages to write
             out.append(StormResult(Verdict.SAFE, (), [], shown))
             continue
+        r = row_of[i]
+        speed, position, gaps = speed_l[r], position_l[r], gaps_l[r]
         criteria: list[str] = []
         messages: list[str] = []
         runaway: list[tuple[str, float]] = []
@@ -441,11 +454,11 @@ def assess_storm_batch(
             if f & (_LIFT << j):
                 criteria.append("lift_off")
                 messages.append(
-                    f"{w} wheel measured off its rail (gap {gaps[i, j] * 1e3:.1f} mm, "
+                    f"{w} wheel measured off its rail (gap {gaps[j] * 1e3:.1f} mm, "
                     f"tolerance {lim.rail_gap_tolerance * 1e3:g} mm)"
                 )
         for j, k in enumerate(storm.CARRIAGES):
-            v = float(speed[i, j])
+            v = speed[j]
             if f & (_BRAKED_MOVING << j):
                 runaway.append((k, v))
                 messages.append(f"{k} runaway: {v:+.2f} m/s with its brake applied")
@@ -461,11 +474,11 @@ def assess_storm_batch(
             if f & (_IMPACT << j):
                 criteria.append("buffer_impact")
                 messages.append(
-                    f"{k} into its end buffer at {abs(float(speed[i, j])):.2f} m/s "
+                    f"{k} into its end buffer at {abs(speed[j]):.2f} m/s "
                     f"(rated {c.buffer_speed[j]:g} m/s)"
                 )
             elif f & (_EXHAUSTED << j):
-                at = float(position[i, j])
+                at = position[j]
                 past = at - c.high[j] if at > c.high[j] else c.low[j] - at
                 criteria.append("buffer_impact")
                 messages.append(
@@ -477,19 +490,19 @@ def assess_storm_batch(
                 alarm = bool(f & (_MARGIN_DANGER << j))
                 word = "alarm" if alarm else "warning"
                 limit = lim.brake_margin_alarm if alarm else lim.brake_margin_warning
-                how = "brakes" if x[i, _BRAKE[j]] >= 0.5 else "drive"
+                how = "brakes" if brake_l[r][j] >= 0.5 else "drive"
                 criteria.append("brake_margin")
                 messages.append(
-                    f"{k} brake margin {margin[i, j]:.2f} ({how} {hold[i, j] / 1e3:,.1f} kN "
-                    f"against {force[i, j] / 1e3:,.1f} kN of wind along its rails; {word} "
+                    f"{k} brake margin {margin_l[r][j]:.2f} ({how} {hold_l[r][j] / 1e3:,.1f} kN "
+                    f"against {force_l[r][j] / 1e3:,.1f} kN of wind along its rails; {word} "
                     f"below {limit:g})"
                 )
         if f & (_WIND_DANGER | _WIND_WARN):
             alarm = bool(f & _WIND_DANGER)
-            word, limit = ("alarm", limits[i, 1]) if alarm else ("pre-alarm", limits[i, 0])
+            word, limit = ("alarm", limit_list[i][1]) if alarm else ("pre-alarm", limit_list[i][0])
             criteria.append("wind_limit")
             messages.append(
-                f"working in a {gust[i]:.1f} m/s gust, above the in-service {word} "
+                f"working in a {gust_list[i]:.1f} m/s gust, above the in-service {word} "
                 f"of {limit:.1f} m/s"
             )
         elif f & _STOP:
@@ -498,7 +511,7 @@ def assess_storm_batch(
         if f & _DISAGREES:
             criteria.append("model_disagrees")
             messages.append(
-                f"the estimate has disagreed with a direct measurement for {cycles[i]} model "
+                f"the estimate has disagreed with a direct measurement for {cycles_l[r]} model "
                 f"steps (limit {lim.disagreement_cycles})"
             )
         verdict = Verdict.DANGER if f & _DANGER else Verdict.WARNING

@@ -24,7 +24,7 @@ here. SI units: m, m/s, rad, kg, N.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -66,6 +66,9 @@ class _Statics(NamedTuple):
     mx_per_x: float  # its change per metre [N]
     my: float  # sum(y N) of the trolley's loads [N*m]
 
+
+_SCREENED = (*CORNER_CHANNELS, "trolley_x")
+_NANS = (math.nan,) * len(_SCREENED)
 
 SCREEN = 0.98
 """Share of a limit at which a sample goes to the full judgement (the screen's formulas are
@@ -187,6 +190,78 @@ class PortalJudge:
             "span": self.crane.gantry.span,
         }
         return PortalResult(verdict, tuple(dict.fromkeys(criteria)), messages, indicators, portal)
+
+    def judge_batch(
+        self, values: Sequence[Mapping[str, float]], hoisted_mass: Sequence[float]
+    ) -> list[PortalResult | None]:
+        """:meth:`judge` of many cranes at one model step: the same results, in order.
+
+        The screen runs over the batch as arrays; a crane it does not clear (one near a
+        limit, or without all four corner loads and the trolley's position) is judged by
+        :meth:`judge`.
+        """
+        n = len(values)
+        if not self.enabled or n == 0:
+            return [None] * n
+        x = np.array([list(map(v.get, _SCREENED, _NANS)) for v in values], dtype=float)
+        loads, tx = x[:, :4], x[:, 4]
+        statics = [self._of(m) for m in hoisted_mass]
+        base = np.array([s.base for s in statics])
+        slope = np.array([s.slope for s in statics])
+        weight, mx0, mx_per_x, my = np.array(
+            [(s.weight, s.mx0, s.mx_per_x, s.my) for s in statics]
+        ).T
+        lim = self.crane.safety
+        ga = self.crane.gantry
+        a, b = ga.span / 2.0, ga.base / 2.0
+        with np.errstate(all="ignore"):
+            nominal = base + tx[:, None] * slope
+            change = (loads - nominal) / nominal
+            mx = mx0 + mx_per_x * tx
+            margin = np.full(n, MARGIN_CAP)
+            for stab, resist in (  # the terms of _screen_margin, in its order
+                (weight * a - mx, 2 * a * (loads[:, 0] + loads[:, 1])),
+                (weight * a + mx, 2 * a * (loads[:, 2] + loads[:, 3])),
+                (weight * b - my, 2 * b * (loads[:, 0] + loads[:, 2])),
+                (weight * b + my, 2 * b * (loads[:, 1] + loads[:, 3])),
+            ):
+                over = stab - resist
+                margin = np.where(over * MARGIN_CAP > stab, np.minimum(margin, stab / over), margin)
+            near = (
+                (loads <= lim.wheel_load_tolerance * nominal / SCREEN).any(axis=1)
+                | (np.abs(change) >= SCREEN * lim.corner_load_warning).any(axis=1)
+                | (margin < lim.stability_margin_warning / SCREEN)
+            )
+            lifted = loads <= lim.wheel_load_tolerance * nominal
+        screened = np.isfinite(x[:, :5]).all(axis=1) & ~near
+        span = ga.span
+        out: list[PortalResult | None] = []
+        rows = zip(
+            screened.tolist(),
+            loads.tolist(),
+            change.tolist(),
+            lifted.any(axis=1).tolist(),
+            margin.tolist(),
+            tx.tolist(),
+            strict=True,
+        )
+        for i, (quick, row, ch, any_lifted, m, t) in enumerate(rows):
+            if not quick or any_lifted:
+                out.append(self.judge(values[i], hoisted_mass[i]))
+                continue
+            indicators = dict(zip(CORNER_CHANNELS, row, strict=True))
+            indicators["stability_margin"] = m
+            portal = {
+                "corner_loads": dict(zip(CORNERS, row, strict=True)),
+                "corner_load_change": dict(zip(CORNERS, ch, strict=True)),
+                "lifted": [],
+                "stability_margin": m,
+                "stability_margin_from": "corner_loads",
+                "trolley_x": t,
+                "span": span,
+            }
+            out.append(PortalResult(Verdict.SAFE, (), [], indicators, portal))
+        return out
 
     def wind_margin(
         self,

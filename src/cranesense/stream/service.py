@@ -514,6 +514,7 @@ class CraneService:
             [bool(a[0] and a[0].get("stop_recommended")) for a in advised],
         )
         finite = np.isfinite(y).all(axis=1).tolist()
+        portals = self.portal.judge_batch(held, masses)
         # a model's corner loads are not the measured ones the portal judges and stores under
         # these names: a crane without load cells gets none rather than an estimate as a reading
         shown = [k for k, name in enumerate(self.estimator.outputs) if name not in CORNER_CHANNELS]
@@ -535,7 +536,7 @@ class CraneService:
                 verdict = max(verdict, st.verdict, key=_SEVERITY.__getitem__)
                 criteria = tuple(dict.fromkeys((*criteria, *st.criteria)))
                 reasons = [*reasons, *st.messages]
-            pt = self.portal.judge(held[i], masses[i])
+            pt = portals[i]
             if pt is not None:
                 verdict, criteria, reasons = _with_portal(pt, out, verdict, criteria, reasons)
             nominal, _, columns = nominals[i]
