@@ -83,6 +83,14 @@ def cpu_ticks() -> tuple[int, int]:
     return fields[7], sum(fields[:8])
 
 
+def udp_drops() -> int:
+    """Datagrams this machine's kernel dropped for a full receive buffer (all sockets)."""
+    rows = [
+        r.split() for r in Path("/proc/net/snmp").read_text().splitlines() if r.startswith("Udp:")
+    ]
+    return int(rows[1][rows[0].index("RcvbufErrors")])
+
+
 def health(base: str) -> dict:
     with urllib.request.urlopen(base + "/health", timeout=5) as r:
         return json.loads(r.read())
@@ -184,6 +192,7 @@ def load_run(
     tree = descendants(service.proc.pid)
     cpu0, tree0, t0 = cpu_seconds(service.proc.pid), tree_cpu(tree), time.monotonic()
     steal0, total0 = cpu_ticks()
+    drops0 = udp_drops()
     emulator = subprocess.run(
         [
             *CLI,
@@ -204,6 +213,13 @@ def load_run(
     sent = int(emulator.stdout.split("sent ")[1].split()[0])
     time.sleep(0.5)
     after = health(service.base)
+    # what still waits in the socket is late, not lost: read until the count settles
+    for _ in range(20):
+        time.sleep(0.25)
+        again = health(service.base)
+        if again["accepted"] == after["accepted"]:
+            break
+        after = again
     wall = time.monotonic() - t0
     tree1 = tree_cpu(tree)
     if "latency" not in after:  # a worker pool: the worst of its workers' quantiles
@@ -218,6 +234,7 @@ def load_run(
         "rate": sent / seconds,
         "sent": sent,
         "lost": sent - (after["accepted"] - before["accepted"]),
+        "dropped": udp_drops() - drops0,
         "rejected": {
             k: v - before["rejected"].get(k, 0)
             for k, v in after["rejected"].items()
@@ -343,7 +360,8 @@ def main() -> None:
             r = load_run(service, folder, args.cranes, args.seconds, plant=args.plant)
             print(
                 f"load: {r['cranes']} cranes at 100 Hz ({r['rate']:,.0f} datagrams/s) for "
-                f"{args.seconds:g} s: {r['lost']} of {r['sent']} lost, latency p50 "
+                f"{args.seconds:g} s: {r['lost']} of {r['sent']} lost ({r['dropped']} dropped by "
+                f"the kernel for a full receive buffer), latency p50 "
                 f"{r['p50_ms']:.2f} ms, p99 {r['p99_ms']:.2f} ms, service CPU {r['cpu']:.0%} "
                 f"(with its store writer and workers {r['cpu_tree']:.0%}), "
                 f"rejected {r['rejected']}; CPU time stolen by the VM's host {r['steal']:.1%}"
@@ -352,7 +370,8 @@ def main() -> None:
                 r = load_run(service, folder, cranes, 10.0, plant=args.plant)
                 ok = r["lost"] == 0 and r["p99_ms"] <= 20.0
                 print(
-                    f"ramp: {cranes} cranes ({r['rate']:,.0f}/s): lost {r['lost']}, p99 "
+                    f"ramp: {cranes} cranes ({r['rate']:,.0f}/s): lost {r['lost']} (kernel drops "
+                    f"{r['dropped']}), p99 "
                     f"{r['p99_ms']:.2f} ms, CPU {r['cpu']:.0%} ({r['cpu_tree']:.0%} with its "
                     f"children), stolen {r['steal']:.1%} -> "
                     f"{'sustained' if ok else 'NOT sustained'}"

@@ -102,7 +102,10 @@ class ServiceConfig:
     batch_interval
         Shortest time between two model batches [s]. A model call costs about as much for
         one crane as for twenty, so under load the cranes that come due gather for up to
-        this long and share one call; a crane alone is judged at once.
+        this long and share one call; a crane alone is judged at once. Under load the
+        cranes also gather while a batch is judged, so this is kept short: with 4 ms,
+        the bursts of 100-150 cranes that all send in one millisecond waited those 4 ms
+        on top of their batch (p99 +4 to +15 ms in benchmarks/bench_service.py).
     adhesion_factor
         The rails' state for the brake margins: it multiplies the wheel-rail adhesion of the
         crane spec (1 dry rail, the default; about 0.55 wet). Within (0, 1].
@@ -121,7 +124,7 @@ class ServiceConfig:
     stale_periods: float = 3.0
     window: int = 64
     receive_buffer: int = 8 << 20
-    batch_interval: float = 0.004
+    batch_interval: float = 0.001
     adhesion_factor: float = 1.0
     http_ssl: object | None = None
     http_path: str | None = None
