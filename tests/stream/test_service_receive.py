@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import asyncio
+import socket
+import sys
+import time
 from collections import Counter
 
 import numpy as np
@@ -61,3 +64,50 @@ def test_a_burst_is_counted_as_the_scalar_decoder_counts_it(tmp_path, crane, key
     accepted, rejections = asyncio.run(main())
     assert accepted == valid >= 400
     assert rejections == dict(expected)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="kernel arrival stamps: Linux")
+def test_a_datagram_that_waited_in_the_socket_is_timed_from_its_arrival(tmp_path, crane):
+    # while the loop is held up (a long batch), samples wait in the socket: their latency
+    # must count that wait, not start when they are finally read
+    hold = 0.15
+    data = datagrams(np.random.default_rng(8), 40, None)
+
+    async def main():
+        store = SQLiteStore(
+            tmp_path / "svc.db", [c.name for c in proto.CHANNELS], list(VERDICT_COLUMNS)
+        )
+        service = CraneService(
+            RailGapEstimator(crane),
+            crane,
+            store,
+            ServiceConfig(listen=(LOOPBACK, 0), http=None, stale_periods=1e3),
+        )
+        await service.start()
+        # the kernel turns arrival stamping on a moment after the option is set (a deferred
+        # switch when no other socket had it): datagrams before then are stamped when read
+        await asyncio.sleep(0.2)
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        for d in data:
+            sock.sendto(d, service.listen_address)
+        time.sleep(hold)  # the loop is held: nothing is read yet
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + 20
+        while service.accepted + sum(service.rejections.values()) < len(data):
+            if loop.time() > deadline:
+                break
+            await asyncio.sleep(0.02)
+        await asyncio.sleep(0.05)
+        sock.close()
+        latencies = list(service._latencies)
+        sessions = list(service.sessions.values())
+        await service.stop()
+        store.close()
+        return latencies, sessions
+
+    latencies, sessions = asyncio.run(main())
+    assert latencies, "no verdict was issued"
+    # every verdict counts the hold, and no more than the test's own run (no stamp from the future)
+    assert min(latencies) >= hold - 0.01
+    assert max(latencies) < hold + 10.0
+    assert all(s.received <= time.monotonic() for s in sessions)

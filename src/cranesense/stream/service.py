@@ -48,7 +48,7 @@ from cranesense.store.database import EventRow, SampleRow, SQLiteStore, VerdictR
 from cranesense.stream import protocol as proto
 from cranesense.stream.portal import CORNER_CHANNELS, PortalJudge, PortalResult
 from cranesense.stream.session import Session
-from cranesense.stream.sockets import bind_udp
+from cranesense.stream.sockets import ANCILLARY_SIZE, arrival_time, bind_udp, stamp_arrivals
 from cranesense.stream.sockets import dumps as _dumps
 
 Address = tuple[str, int]
@@ -245,6 +245,7 @@ class CraneService:
         self._verdict_rows: list[VerdictRow] = []
         self._advice: dict[int, tuple[object, dict, dict[str, float], tuple[str, ...]]] = {}
         self._sock: socket.socket | None = None
+        self._stamped = False
         self._out: asyncio.DatagramTransport | None = None
         self._http: web.AppRunner | None = None
         self._watch: asyncio.Task | None = None
@@ -266,6 +267,7 @@ class CraneService:
             # the shared retraining worker spawns now, not on the verdict path at a drift
             self.estimator.start()
         sock = self._sock = bind_udp(self.config.listen, self.config.receive_buffer)
+        self._stamped = stamp_arrivals(sock)
         self.listen_address = sock.getsockname()[:2]
         loop.add_reader(sock.fileno(), self._drain)
         if self.config.verdict_to is not None:
@@ -343,20 +345,41 @@ class CraneService:
         # read everything waiting (up to a bound) before judging: the due cranes of one
         # wake-up then share one model step, where asyncio's transport reads one datagram
         # per turn of the loop; the batch is decoded in one pass (proto.decode_batch)
-        received = self.clock()  # at the wake-up: a datagram read later is not younger
+        woke = self.clock()
         datagrams: list[bytes] = []
-        recv = self._sock.recv  # type: ignore[union-attr]
-        for _ in range(DRAIN):
-            try:
-                datagrams.append(recv(proto.MAX_DATAGRAM + 1))
-            except (BlockingIOError, InterruptedError):
-                break
-            except OSError:
-                break
+        arrivals: list[float] = []
+        sock = self._sock
+        if self._stamped:
+            # each datagram timed from its arrival in the socket (the kernel's stamp), so
+            # the time it waited there while a batch was judged counts in its latency
+            to_clock = time.time() - woke
+            recvmsg = sock.recvmsg  # type: ignore[union-attr]
+            for _ in range(DRAIN):
+                try:
+                    data, ancillary, _, _ = recvmsg(proto.MAX_DATAGRAM + 1, ANCILLARY_SIZE)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError:
+                    break
+                datagrams.append(data)
+                stamp = arrival_time(ancillary)
+                arrivals.append(woke if stamp is None else min(woke, stamp - to_clock))
+        else:
+            recv = sock.recv  # type: ignore[union-attr]
+            for _ in range(DRAIN):
+                try:
+                    datagrams.append(recv(proto.MAX_DATAGRAM + 1))
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError:
+                    break
+            arrivals = [woke] * len(datagrams)  # at the wake-up: one read later is not younger
         if not datagrams:
             return
         rows: list[SampleRow] = []
-        for msg in proto.decode_batch(datagrams, self.config.key):
+        for msg, received in zip(
+            proto.decode_batch(datagrams, self.config.key), arrivals, strict=True
+        ):
             row = self._admit(msg, received)
             if row is not None:
                 rows.append(row)

@@ -7,6 +7,17 @@ import contextlib
 import json
 import math
 import socket
+import struct
+import sys
+
+SO_TIMESTAMPNS: int | None = getattr(
+    socket, "SO_TIMESTAMPNS", 35 if sys.platform == "linux" else None
+)
+"""Linux's option (and control message type) for the kernel's receive time of a datagram
+(the generic value: Python does not name it); None elsewhere."""
+_TIMESPEC = struct.Struct("@qq")
+ANCILLARY_SIZE = socket.CMSG_SPACE(_TIMESPEC.size)
+"""Room for one arrival stamp in ``recvmsg``'s ancillary data [bytes]."""
 
 
 def bind_udp(address: tuple[str, int], receive_buffer: int) -> socket.socket:
@@ -23,6 +34,32 @@ def bind_udp(address: tuple[str, int], receive_buffer: int) -> socket.socket:
         raise
     grow_receive_buffer(sock, receive_buffer)
     return sock
+
+
+def stamp_arrivals(sock: socket.socket) -> bool:
+    """Ask the kernel to stamp each datagram with its arrival time; False where it cannot.
+
+    The stamp is the wall-clock time the datagram reached the socket: a datagram that
+    waited in the receive buffer while the service was busy is timed from then, not from
+    when it was read. Linux turns stamping on a moment after the first socket asks (a
+    deferred switch): a datagram in that moment is stamped when read.
+    """
+    if SO_TIMESTAMPNS is None:
+        return False
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+    except OSError:
+        return False
+    return True
+
+
+def arrival_time(ancillary: list[tuple[int, int, bytes]]) -> float | None:
+    """The arrival stamp [s, Unix time] in ``recvmsg``'s ancillary data, or None."""
+    for level, kind, data in ancillary:
+        if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(data) >= _TIMESPEC.size:
+            sec, nsec = _TIMESPEC.unpack_from(data)
+            return sec + nsec * 1e-9
+    return None
 
 
 def grow_receive_buffer(sock: socket.socket | None, size: int) -> None:
