@@ -120,6 +120,10 @@ async def settlement(
     bank = FusionBank(model, crane, history=history)
     service, store = _service(bank, crane, folder)
     await service.start()
+    # as `cranesense serve` does after start-up: a full collection then walks only what was
+    # made since, not the libraries, the model and this script's plant run
+    gc.collect()
+    gc.freeze()
     others = None
     if background:  # fault-free plant cranes from another process, in real time
         host, port = service.listen_address
@@ -210,6 +214,8 @@ async def capacity(model, crane, cranes: int, seconds: float, folder: Path) -> d
     await service.start()
     run = Plant(crane, model_rate=model.sample_rate_, seed=1).run(seconds)
     emulator = Emulator.from_plant(run, crane_ids=range(1, cranes + 1))
+    gc.collect()
+    gc.freeze()  # as `cranesense serve` does after start-up
     cpu0 = time.process_time()
     wall = time.perf_counter()
     sent = await emulator.play(service.listen_address, speed=1.0)
@@ -276,11 +282,13 @@ def main() -> None:
                     args.background,
                 )
             )
+            gc.unfreeze()
             print(json.dumps(res, indent=1, default=str))
         rows = []
         for k in (int(v) for v in args.cranes.split(",") if v):
             (Path(tmp) / f"c{k}").mkdir()
             rows.append(asyncio.run(capacity(model, crane, k, args.seconds, Path(tmp) / f"c{k}")))
+            gc.unfreeze()
             r = rows[-1]
             print(
                 f"{k:3d} fused cranes: {r['datagrams_per_s']:7.0f} datagrams/s, lost {r['lost']}, "

@@ -1,0 +1,137 @@
+"""The service's own cost per datagram and per verdict, in one process, without the network.
+
+K cranes of a scenario (default paper-hazard: every crane judged DANGER, the costliest verdicts)
+are framed by the emulator, then fed step by step to a :class:`CraneService`'s receive path
+(batch decode, sessions) and its model-step batch (surrogate, criteria, advice, verdicts), with
+the clock set to each step's time. The store takes the rows and drops them, so the figures are the
+service's Python alone: what a batch of K cranes costs the verdict path, free of the VM's noise
+that a real-time run through sockets adds. The heap is frozen after set-up, as ``serve`` does.
+
+Run: ``python benchmarks/bench_service_path.py MODEL_DIR [--cranes 150] [--steps 400]
+[--repeat 3]``; compare two versions of the code with ``PYTHONPATH=OTHER/src`` in the same hour.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import gc
+import time
+from pathlib import Path
+
+from cranesense.advisory.advisor import Advisor
+from cranesense.cli.emulate import resolve_crane
+from cranesense.cli.serve import load_estimator
+from cranesense.fusion.plant import plant_channels
+from cranesense.spec import load_scenario
+from cranesense.stream import protocol as proto
+from cranesense.stream.emulator import Emulator, state_channels
+from cranesense.stream.portal import portal_channels
+from cranesense.stream.service import CraneService, ServiceConfig
+
+WARM_UP = 50
+"""Sample steps before the timing starts (first advice, model state)."""
+
+
+class DroppingStore:
+    """Takes the service's rows and counts them."""
+
+    def __init__(self) -> None:
+        self.committed = {"samples": 0}
+        self.samples = self.verdicts = self.events = 0
+
+    def add_samples(self, rows) -> None:
+        self.samples += len(rows)
+
+    def add_verdicts(self, rows) -> None:
+        self.verdicts += len(rows)
+
+    def add_event(self, row) -> None:
+        self.events += 1
+
+
+def run_once(model: str, scenario: str, cranes: int, steps: int) -> dict[str, float]:
+    sc = load_scenario(scenario)
+    spec = resolve_crane(sc, None, scenario)
+    channels = portal_channels(spec, state_channels(sc, plant_channels(sc, spec)))
+    emulator = Emulator(channels, 100.0, range(1, cranes + 1), None)
+    by_step: dict[int, list[bytes]] = {}
+    for t, _, data in emulator.datagrams(1.7e9):
+        by_step.setdefault(round(t * 100), []).append(data)
+    order = sorted(by_step)[: steps + WARM_UP]
+    if len(order) < steps + WARM_UP:
+        raise SystemExit(f"{scenario} has {len(order)} sample steps, {steps + WARM_UP} needed")
+    store = DroppingStore()
+    now = [0.0]
+    service = CraneService(
+        load_estimator(model, spec, 100.0),
+        spec,
+        store,  # type: ignore[arg-type]
+        ServiceConfig(http=None, stale_periods=50),
+        clock=lambda: now[0],
+        advisor=Advisor(spec),
+    )
+    _ = service.advisor.table  # loaded before the clock starts
+
+    async def feed() -> dict[str, float]:
+        gc.collect()
+        gc.freeze()
+        receive = judge = 0.0
+        verdicts0 = 0
+        for j, k in enumerate(order):
+            if j == WARM_UP:
+                receive = judge = 0.0
+                verdicts0 = store.verdicts
+            now[0] = k / 100
+            t0 = time.perf_counter()
+            rows = []
+            for msg in proto.decode_batch(by_step[k], None):
+                row = service._admit(msg, now[0])
+                if row is not None:
+                    rows.append(row)
+            store.add_samples(rows)
+            t1 = time.perf_counter()
+            if service._batch is not None:  # judged here, not by the loop's timer
+                service._batch.cancel()
+            if service._due:
+                service._process()
+            t2 = time.perf_counter()
+            receive += t1 - t0
+            judge += t2 - t1
+        datagrams = steps * cranes
+        verdicts = store.verdicts - verdicts0
+        return {
+            "receive_us_per_datagram": 1e6 * receive / datagrams,
+            "judge_us_per_verdict": 1e6 * judge / max(verdicts, 1),
+            "total_us_per_datagram": 1e6 * (receive + judge) / datagrams,
+            "verdicts": verdicts,
+        }
+
+    try:
+        return asyncio.run(feed())
+    finally:
+        gc.unfreeze()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("model", type=Path)
+    ap.add_argument("--scenario", default="paper-hazard")
+    ap.add_argument("--cranes", type=int, default=150)
+    ap.add_argument("--steps", type=int, default=400, help="sample steps timed (100 Hz)")
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    for r in range(args.repeat):
+        f = run_once(str(args.model), args.scenario, args.cranes, args.steps)
+        core = f["total_us_per_datagram"] * 1e-6 * args.cranes * 100.0
+        print(
+            f"run {r + 1}: {args.cranes} cranes, {args.steps} sample steps, {f['verdicts']} "
+            f"verdicts: receive {f['receive_us_per_datagram']:.1f} us per datagram, judge "
+            f"{f['judge_us_per_verdict']:.1f} us per verdict; {f['total_us_per_datagram']:.1f} "
+            f"us per datagram in all, {core:.0%} of a core at 100 Hz",
+            flush=True,
+        )
+
+
+if __name__ == "__main__":
+    main()
