@@ -7,6 +7,7 @@ import socket
 import sys
 import time
 from collections import Counter
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,6 +16,7 @@ from cranesense.fusion.gap_estimator import RailGapEstimator
 from cranesense.store.database import SQLiteStore
 from cranesense.stream import protocol as proto
 from cranesense.stream.service import VERDICT_COLUMNS, CraneService, ServiceConfig
+from cranesense.stream.sockets import bind_udp
 from tests.stream.test_protocol_batch import KEY, datagrams
 
 LOOPBACK = "127.0.0.1"
@@ -111,3 +113,22 @@ def test_a_datagram_that_waited_in_the_socket_is_timed_from_its_arrival(tmp_path
     assert min(latencies) >= hold - 0.01
     assert max(latencies) < hold + 10.0
     assert all(s.received <= time.monotonic() for s in sessions)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Linux socket options")
+def test_the_receive_buffer_is_what_was_asked_for_where_permitted():
+    # the kernel doubles what it grants (its own bookkeeping); beyond net.core.rmem_max only
+    # with CAP_NET_ADMIN (SO_RCVBUFFORCE), else capped there
+    asked = 6 << 20
+    sock = bind_udp((LOOPBACK, 0), asked)
+    try:
+        got = sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+    finally:
+        sock.close()
+    cap = int(Path("/proc/sys/net/core/rmem_max").read_text())
+    status = Path("/proc/self/status").read_text()
+    effective = int(next(r for r in status.splitlines() if r.startswith("CapEff:")).split()[1], 16)
+    if effective & (1 << 12):  # CAP_NET_ADMIN
+        assert got == 2 * asked
+    else:
+        assert got == 2 * min(asked, cap)

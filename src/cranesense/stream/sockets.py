@@ -15,6 +15,11 @@ SO_TIMESTAMPNS: int | None = getattr(
 )
 """Linux's option (and control message type) for the kernel's receive time of a datagram
 (the generic value: Python does not name it); None elsewhere."""
+SO_RCVBUFFORCE: int | None = getattr(
+    socket, "SO_RCVBUFFORCE", 33 if sys.platform == "linux" else None
+)
+"""Linux's option for a receive buffer beyond ``net.core.rmem_max`` (needs CAP_NET_ADMIN; the
+generic value: Python does not name it); None elsewhere."""
 _TIMESPEC = struct.Struct("@qq")
 ANCILLARY_SIZE = socket.CMSG_SPACE(_TIMESPEC.size)
 """Room for one arrival stamp in ``recvmsg``'s ancillary data [bytes]."""
@@ -66,7 +71,7 @@ def grow_receive_buffer(sock: socket.socket | None, size: int) -> None:
     """Ask for a large receive buffer (beyond the system cap where permitted)."""
     if sock is None:
         return
-    force = getattr(socket, "SO_RCVBUFFORCE", None)
+    force = SO_RCVBUFFORCE
     try:
         sock.setsockopt(socket.SOL_SOCKET, force if force is not None else socket.SO_RCVBUF, size)
     except (OSError, PermissionError):
