@@ -229,11 +229,16 @@ class StoreProcess:
             return self._reader
 
 
+# Linux's values where Python does not name them (beyond wmem_max/rmem_max: CAP_NET_ADMIN)
+_FORCE = {"SO_SNDBUFFORCE": 32, "SO_RCVBUFFORCE": 33} if sys.platform == "linux" else {}
+
+
 def _grow_buffers(sock: socket.socket) -> None:
     for opt in ("SO_SNDBUFFORCE", "SO_RCVBUFFORCE"):
         try:
-            sock.setsockopt(socket.SOL_SOCKET, getattr(socket, opt), SOCKET_BUFFER)
-        except (AttributeError, OSError):
+            force = getattr(socket, opt, None) or _FORCE[opt]
+            sock.setsockopt(socket.SOL_SOCKET, force, SOCKET_BUFFER)
+        except (KeyError, OSError):
             plain = socket.SO_SNDBUF if opt.startswith("SO_SND") else socket.SO_RCVBUF
             try:
                 sock.setsockopt(socket.SOL_SOCKET, plain, SOCKET_BUFFER)
