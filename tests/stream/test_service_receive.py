@@ -88,7 +88,7 @@ def test_a_datagram_that_waited_in_the_socket_is_timed_from_its_arrival(tmp_path
         await service.start()
         # the kernel turns arrival stamping on a moment after the option is set (a deferred
         # switch when no other socket had it): datagrams before then are stamped when read
-        await asyncio.sleep(0.2)
+        await asyncio.sleep(0.5)
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         for d in data:
             sock.sendto(d, service.listen_address)
