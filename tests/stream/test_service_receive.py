@@ -22,6 +22,29 @@ from tests.stream.test_protocol_batch import KEY, datagrams
 LOOPBACK = "127.0.0.1"
 
 
+async def started(tmp_path, crane, key=None):
+    """A rail-gap service on a free loopback port (no HTTP, never stale) and its store."""
+    store = SQLiteStore(
+        tmp_path / "svc.db", [c.name for c in proto.CHANNELS], list(VERDICT_COLUMNS)
+    )
+    service = CraneService(
+        RailGapEstimator(crane),
+        crane,
+        store,
+        ServiceConfig(listen=(LOOPBACK, 0), http=None, key=key, stale_periods=1e3),
+    )
+    await service.start()
+    return service, store
+
+
+async def all_counted(service, n: int, timeout: float = 20.0) -> None:
+    """Wait until ``n`` datagrams are accepted or rejected (or ``timeout`` seconds pass)."""
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + timeout
+    while service.accepted + sum(service.rejections.values()) < n and loop.time() < deadline:
+        await asyncio.sleep(0.02)
+
+
 @pytest.mark.parametrize("key", [None, KEY])
 def test_a_burst_is_counted_as_the_scalar_decoder_counts_it(tmp_path, crane, key):
     data = datagrams(np.random.default_rng(5), 400, key)
@@ -36,27 +59,14 @@ def test_a_burst_is_counted_as_the_scalar_decoder_counts_it(tmp_path, crane, key
             expected["unexpected_type"] += 1
 
     async def main():
-        store = SQLiteStore(
-            tmp_path / "svc.db", [c.name for c in proto.CHANNELS], list(VERDICT_COLUMNS)
-        )
-        service = CraneService(
-            RailGapEstimator(crane),
-            crane,
-            store,
-            ServiceConfig(listen=(LOOPBACK, 0), http=None, key=key, stale_periods=1e3),
-        )
-        await service.start()
+        service, store = await started(tmp_path, crane, key)
         loop = asyncio.get_running_loop()
         raw, _ = await loop.create_datagram_endpoint(
             asyncio.DatagramProtocol, remote_addr=service.listen_address
         )
         for d in data:  # one burst: the reader finds many waiting and drains them together
             raw.sendto(d)
-        deadline = loop.time() + 20
-        while service.accepted + sum(service.rejections.values()) < len(data):
-            if loop.time() > deadline:
-                break
-            await asyncio.sleep(0.02)
+        await all_counted(service, len(data))
         raw.close()
         got = (service.accepted, dict(service.rejections))
         await service.stop()
@@ -76,16 +86,7 @@ def test_a_datagram_that_waited_in_the_socket_is_timed_from_its_arrival(tmp_path
     data = datagrams(np.random.default_rng(8), 40, None)
 
     async def main():
-        store = SQLiteStore(
-            tmp_path / "svc.db", [c.name for c in proto.CHANNELS], list(VERDICT_COLUMNS)
-        )
-        service = CraneService(
-            RailGapEstimator(crane),
-            crane,
-            store,
-            ServiceConfig(listen=(LOOPBACK, 0), http=None, stale_periods=1e3),
-        )
-        await service.start()
+        service, store = await started(tmp_path, crane)
         # the kernel turns arrival stamping on a moment after the option is set (a deferred
         # switch when no other socket had it): datagrams before then are stamped when read
         await asyncio.sleep(0.5)
@@ -93,12 +94,7 @@ def test_a_datagram_that_waited_in_the_socket_is_timed_from_its_arrival(tmp_path
         for d in data:
             sock.sendto(d, service.listen_address)
         time.sleep(hold)  # the loop is held: nothing is read yet
-        loop = asyncio.get_running_loop()
-        deadline = loop.time() + 20
-        while service.accepted + sum(service.rejections.values()) < len(data):
-            if loop.time() > deadline:
-                break
-            await asyncio.sleep(0.02)
+        await all_counted(service, len(data))
         await asyncio.sleep(0.05)
         sock.close()
         latencies = list(service._latencies)

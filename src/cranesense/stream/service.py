@@ -349,31 +349,23 @@ class CraneService:
         datagrams: list[bytes] = []
         arrivals: list[float] = []
         sock = self._sock
-        if self._stamped:
-            # each datagram timed from its arrival in the socket (the kernel's stamp), so
-            # the time it waited there while a batch was judged counts in its latency
-            to_clock = time.time() - woke
-            recvmsg = sock.recvmsg  # type: ignore[union-attr]
-            for _ in range(DRAIN):
-                try:
+        stamped = self._stamped
+        # each datagram timed from its arrival in the socket (the kernel's stamp), so the
+        # time it waited there while a batch was judged counts in its latency; without
+        # stamps, from the wake-up (a datagram read later is not younger)
+        to_clock = time.time() - woke
+        recv, recvmsg = sock.recv, sock.recvmsg  # type: ignore[union-attr]
+        for _ in range(DRAIN):
+            try:
+                if stamped:
                     data, ancillary, _, _ = recvmsg(proto.MAX_DATAGRAM + 1, ANCILLARY_SIZE)
-                except (BlockingIOError, InterruptedError):
-                    break
-                except OSError:
-                    break
-                datagrams.append(data)
-                stamp = arrival_time(ancillary)
-                arrivals.append(woke if stamp is None else min(woke, stamp - to_clock))
-        else:
-            recv = sock.recv  # type: ignore[union-attr]
-            for _ in range(DRAIN):
-                try:
-                    datagrams.append(recv(proto.MAX_DATAGRAM + 1))
-                except (BlockingIOError, InterruptedError):
-                    break
-                except OSError:
-                    break
-            arrivals = [woke] * len(datagrams)  # at the wake-up: one read later is not younger
+                    stamp = arrival_time(ancillary)
+                else:
+                    data, stamp = recv(proto.MAX_DATAGRAM + 1), None
+            except OSError:  # nothing left (EAGAIN) or the socket closed
+                break
+            datagrams.append(data)
+            arrivals.append(woke if stamp is None else min(woke, stamp - to_clock))
         if not datagrams:
             return
         rows: list[SampleRow] = []
