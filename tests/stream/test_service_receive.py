@@ -13,17 +13,21 @@ import numpy as np
 import pytest
 
 from cranesense.fusion.gap_estimator import RailGapEstimator
+from cranesense.fusion.plant import plant_channels
+from cranesense.spec import load_scenario
 from cranesense.store.database import SQLiteStore
 from cranesense.stream import protocol as proto
-from cranesense.stream.service import VERDICT_COLUMNS, CraneService, ServiceConfig
+from cranesense.stream.emulator import Emulator
+from cranesense.stream.service import DRAIN, VERDICT_COLUMNS, CraneService, ServiceConfig
 from cranesense.stream.sockets import bind_udp
 from tests.stream.test_protocol_batch import KEY, datagrams
 
 LOOPBACK = "127.0.0.1"
 
 
-async def started(tmp_path, crane, key=None):
-    """A rail-gap service on a free loopback port (no HTTP, never stale) and its store."""
+async def started(tmp_path, crane, key=None, stale_periods=1e3):
+    """A rail-gap service on a free loopback port (no HTTP, by default never stale) and its
+    store."""
     store = SQLiteStore(
         tmp_path / "svc.db", [c.name for c in proto.CHANNELS], list(VERDICT_COLUMNS)
     )
@@ -31,7 +35,7 @@ async def started(tmp_path, crane, key=None):
         RailGapEstimator(crane),
         crane,
         store,
-        ServiceConfig(listen=(LOOPBACK, 0), http=None, key=key, stale_periods=1e3),
+        ServiceConfig(listen=(LOOPBACK, 0), http=None, key=key, stale_periods=stale_periods),
     )
     await service.start()
     return service, store
@@ -109,6 +113,48 @@ def test_a_datagram_that_waited_in_the_socket_is_timed_from_its_arrival(tmp_path
     assert min(latencies) >= hold - 0.01
     assert max(latencies) < hold + 10.0
     assert all(s.received <= time.monotonic() for s in sessions)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="kernel arrival stamps: Linux")
+def test_a_crane_whose_samples_wait_in_the_socket_has_not_gone_silent(tmp_path, crane):
+    # the loop held up longer than the stale bound while crane 1 sends on, more samples than
+    # one read takes (DRAIN): what waits in the socket shows it is not silent, so it must not
+    # be reported stale (and lose its model state); crane 2, which stopped, must be
+    scenario = plant_channels(load_scenario("calm").replace(duration=5.0))
+    sent = {
+        cid: [d for _, _, d in Emulator(scenario, crane_ids=[cid]).datagrams(1.8e9)]
+        for cid in (1, 2)
+    }
+    waiting = 3 * DRAIN
+
+    async def main():
+        service, store = await started(tmp_path, crane, stale_periods=10)  # 0.1 s at 100 Hz
+        limit = service.config.stale_after
+        await asyncio.sleep(0.5)  # the kernel's deferred switch to arrival stamps
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        for k in range(20):
+            for cid in (1, 2):
+                sock.sendto(sent[cid][k], service.listen_address)
+            await asyncio.sleep(0.01)
+        for d in sent[1][20 : 20 + waiting]:  # the loop is held meanwhile
+            sock.sendto(d, service.listen_address)
+            time.sleep(0.001)
+        await all_counted(service, 40 + waiting)
+        await asyncio.sleep(2 * limit)
+        sock.close()
+        stale = {cid: s.stale for cid, s in service.sessions.items()}
+        await service.stop()
+        store.close()
+        return stale, limit
+
+    stale, limit = asyncio.run(main())
+    assert waiting * 0.001 > 2 * limit  # a hold long enough to make crane 1 look silent
+    assert stale == {1: True, 2: True}  # both stopped in the end
+    with SQLiteStore(tmp_path / "svc.db") as store:
+        events = [(e["kind"], e["source"]) for e in store.events() if e["kind"] != "started"]
+    # crane 2 went silent during the hold, crane 1 only once its last sample had been read:
+    # it never flipped to stale and back
+    assert [e for e in events if e[0] in ("stale", "fresh")] == [("stale", 2), ("stale", 1)]
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Linux socket options")

@@ -246,6 +246,7 @@ class CraneService:
         self._advice: dict[int, tuple[object, dict, dict[str, float], tuple[str, ...]]] = {}
         self._sock: socket.socket | None = None
         self._stamped = False
+        self._read_until = -math.inf  # the newest arrival read from the socket
         self._out: asyncio.DatagramTransport | None = None
         self._http: web.AppRunner | None = None
         self._watch: asyncio.Task | None = None
@@ -368,6 +369,7 @@ class CraneService:
             arrivals.append(woke if stamp is None else min(woke, stamp - to_clock))
         if not datagrams:
             return
+        self._read_until = max(self._read_until, max(arrivals))
         rows: list[SampleRow] = []
         for msg, received in zip(
             proto.decode_batch(datagrams, self.config.key), arrivals, strict=True
@@ -710,8 +712,12 @@ class CraneService:
             await asyncio.sleep(tick)
             now = self.clock()
             self.metrics.committed.set(self.store.committed["samples"])
+            # while datagrams wait in the socket (the service is behind), a crane's silence is
+            # measured to the newest arrival read: what it sent meanwhile waits there too, and
+            # the service's own lag shows in the verdicts' latency and data age instead
+            heard = self._read_until if self._socket_holds_data() else now
             for cid, session in self.sessions.items():
-                if not session.stale and session.age(now) > limit:
+                if not session.stale and heard - session.received > limit:
                     session.stale = True
                     self.estimator.forget(cid)
                     self.storm.forget(cid)
@@ -729,6 +735,16 @@ class CraneService:
                     )
                     self.store.add_event(EventRow(time.time(), cid, "stale", {"age": age}))
             self._store_verdicts()
+
+    def _socket_holds_data(self) -> bool:
+        """Whether a datagram waits in the service's socket, unread."""
+        if self._sock is None:
+            return False
+        try:
+            self._sock.recv(1, socket.MSG_PEEK)
+        except OSError:  # nothing waiting (EAGAIN), or the socket closed
+            return False
+        return True
 
     # -- HTTP -----------------------------------------------------------------------------
 
