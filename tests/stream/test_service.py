@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import itertools
 import os
 from collections.abc import Sequence
 
@@ -299,13 +300,17 @@ def test_cranes_due_within_the_batch_interval_share_one_model_call(tmp_path, cra
         )
         loop = asyncio.get_running_loop()
         try:
-            first = {cid: next(iter(Emulator(runs["calm"], crane_ids=[cid]).datagrams(1.8e9)))
-                     for cid in (1, 2, 3)}  # fmt: skip
+            sent = {cid: list(itertools.islice(Emulator(runs["calm"], crane_ids=[cid])
+                                               .datagrams(1.8e9), 2))
+                    for cid in (1, 2, 3)}  # fmt: skip
             t0 = loop.time()
-            service.datagram_received(first[1][2], (LOOPBACK, 1))
+            service.datagram_received(sent[1][0][2], (LOOPBACK, 1))
             await asyncio.sleep(0.01)
-            service.datagram_received(first[2][2], (LOOPBACK, 1))
-            service.datagram_received(first[3][2], (LOOPBACK, 1))
+            # the later cranes' clocks are out of phase with the first's (step_phase): their
+            # first steps fall due on their second samples
+            for cid in (2, 3):
+                for _, _, data in sent[cid]:
+                    service.datagram_received(data, (LOOPBACK, 1))
             await asyncio.sleep(2 * interval)
         finally:
             await stop(service, store, transport)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cranesense.stream.session import Session, sequence_ahead
+from cranesense.stream.session import Session, sequence_ahead, step_phase
 
 
 def test_sequence_arithmetic_wraps():
@@ -53,15 +53,39 @@ def test_model_steps_keep_to_the_model_clock(rate, every):
     assert due == list(range(0, 400, every))
 
 
-def test_model_clock_tolerates_jitter_and_restarts_after_a_gap():
+def test_model_clock_tolerates_jitter_and_keeps_its_phase_after_a_gap():
     s = Session(1)
     rng = np.random.default_rng(0)
-    times = 1.8e9 + np.arange(200) / 100.0 + rng.normal(0.0, 0.0005, 200)
+    t0 = 1.8e9
+    times = t0 + np.arange(200) / 100.0 + rng.normal(0.0, 0.0005, 200)
     due = [s.step_due(t, 0.02) for t in times]
     assert sum(due) == 100
-    assert s.step_due(times[-1] + 5.0, 0.02)  # after a gap: at once, and the clock restarts
-    assert not s.step_due(times[-1] + 5.01, 0.02)
-    assert s.step_due(times[-1] + 5.02, 0.02)
+    # after a gap: a step at once, then the old ticks (t0 + 0.02 k) from the first that is at
+    # least 0.9 period later: 7.02 is only 0.017 s after, so 7.04
+    assert s.step_due(t0 + 7.003, 0.02)
+    assert not s.step_due(t0 + 7.02, 0.02)
+    assert not s.step_due(t0 + 7.03, 0.02)
+    assert s.step_due(t0 + 7.04, 0.02)
+    assert s.step_due(t0 + 7.06, 0.02)
+
+
+def test_the_phase_sequence_spreads_any_run_of_cranes_over_the_period():
+    assert [step_phase(k) for k in range(8)] == [0, 0.5, 0.25, 0.75, 0.125, 0.625, 0.375, 0.875]
+    for n in (2, 4, 8, 16):
+        for start in range(5):
+            phases = sorted(step_phase(k) for k in range(start, start + n))
+            gaps = np.diff([*phases, phases[0] + 1.0])
+            assert gaps.max() <= 2.0 / n + 1e-12  # no part of the period left bare
+
+
+@pytest.mark.parametrize(("phase", "first"), [(0.0, 0), (0.5, 1), (0.25, 1), (0.75, 2)])
+def test_a_phased_clock_steps_its_own_samples_of_an_aligned_stream(phase, first):
+    # 100 Hz samples, a 50 Hz model: phase 1/2 takes the odd samples, where phase 0 takes the
+    # even ones; 3/4 (15 ms) is within a tenth of a period of the third sample's 20 ms
+    s = Session(1, phase=phase)
+    t0 = 1.8e9
+    due = [k for k in range(40) if s.step_due(t0 + k / 100.0, 0.02)]
+    assert due == list(range(first, 40, 2))
 
 
 def test_readings_are_taken_up_to_the_step_time():

@@ -2,17 +2,18 @@
 
 Per datagram: decode and check (:mod:`cranesense.stream.protocol`), admit its sequence number,
 store it, hold its values. A crane whose model step is due (its sensor time has reached the next
-step of its model clock: :meth:`~cranesense.stream.session.Session.step_due`) joins the next
-batch; the batch runs on the next turn of the event loop, or, under load, ``batch_interval``
-after the last one began, so that the cranes due meanwhile share one model call (the verdict
-then follows the datagram by at most that interval plus the processing). When the loop was held
-up, a batch judges every step that came due meanwhile, in order, each on the values held at its
-own time. A crane with no valid sample for ``stale_periods`` sample periods is reported UNKNOWN,
-never SAFE, and so is one whose data or model failed. Beside the Table 3 criteria on the model's
-estimate, each step judges the storm criteria on the values received
-(:class:`~cranesense.safety.storm_batch.StormJudge`: runaway, brake margins, the wind limit,
-buffer impacts, measured lift-off and model disagreement); the worst verdict wins, and the
-verdict is never SAFE while the advisor recommends stopping. Times in s.
+step of its model clock: :meth:`~cranesense.stream.session.Session.step_due`; cranes take the
+clock's phases in turn, so aligned cranes fall due on different samples) joins the next batch; the
+batch runs on the next turn of the event loop, or, under load, ``batch_interval`` after the last
+one began, so that the cranes due meanwhile share one model call (the verdict then follows the
+datagram by at most that interval plus the processing). When the loop was held up, a batch judges
+every step that came due meanwhile, in order, each on the values held at its own time. A crane with
+no valid sample for ``stale_periods`` sample periods (counted to the newest arrival read while
+datagrams wait in the socket) is reported UNKNOWN, never SAFE, and so is one whose data or model
+failed. Beside the Table 3 criteria on the model's estimate, each step judges the storm criteria on
+the values received (:class:`~cranesense.safety.storm_batch.StormJudge`: runaway, brake margins,
+the wind limit, buffer impacts, measured lift-off and model disagreement); the worst verdict wins,
+and the verdict is never SAFE while the advisor recommends stopping. Times in s.
 """
 
 from __future__ import annotations
@@ -47,7 +48,7 @@ from cranesense.spec import WHEELS, CraneSpec
 from cranesense.store.database import EventRow, SampleRow, SQLiteStore, VerdictRow
 from cranesense.stream import protocol as proto
 from cranesense.stream.portal import CORNER_CHANNELS, PortalJudge, PortalResult
-from cranesense.stream.session import Session
+from cranesense.stream.session import Session, step_phase
 from cranesense.stream.sockets import ANCILLARY_SIZE, arrival_time, bind_udp, stamp_arrivals
 from cranesense.stream.sockets import dumps as _dumps
 
@@ -401,8 +402,12 @@ class CraneService:
             return None
         session = self.sessions.get(msg.crane_id)
         if session is None:
+            # cranes take their model clocks' phases in turn: aligned cranes fall due apart
             session = self.sessions[msg.crane_id] = Session(
-                msg.crane_id, self.config.window, keep_readings=self.fusing
+                msg.crane_id,
+                self.config.window,
+                keep_readings=self.fusing,
+                phase=step_phase(len(self.sessions)),
             )
             self.metrics.sessions.set(len(self.sessions))
         why = session.admit(msg.sequence)

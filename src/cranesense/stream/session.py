@@ -5,10 +5,28 @@ Times are seconds; ``received`` times come from the service's monotonic clock.
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass, field
 
 SEQUENCE_SPACE = 1 << 32
+
+
+def step_phase(ordinal: int) -> float:
+    """The model clock's phase for the ``ordinal``-th crane, as a fraction of the period.
+
+    The van der Corput sequence in base 2 (0, 1/2, 1/4, 3/4, 1/8, ...): any run of
+    consecutive cranes spreads evenly over the period, so cranes whose sample clocks are
+    aligned (a station's PLCs synchronised to one time source) do not all fall due on the same
+    sample, and a service's batches stay small and even.
+    """
+    phase, unit, k = 0.0, 0.5, ordinal
+    while k:
+        if k & 1:
+            phase += unit
+        k >>= 1
+        unit /= 2
+    return phase
 
 
 def sequence_ahead(a: int, b: int) -> int:
@@ -31,11 +49,15 @@ class Session:
     keep_readings
         Keep every reading until :meth:`take_readings` (the fusion loop filters them all),
         not only the newest value of each channel.
+    phase
+        Where in its period the model clock steps, as a fraction of the period after the
+        first sample (:func:`step_phase`); 0 steps at the first sample.
     """
 
     crane_id: int
     window: int = 64
     keep_readings: bool = False
+    phase: float = 0.0
     newest: int | None = None
     values: dict[str, float] = field(default_factory=dict)
     sensor_time: float = float("nan")
@@ -80,16 +102,20 @@ class Session:
     def step_due(self, sensor_time: float, period: float) -> bool:
         """Whether a model step is due at ``sensor_time`` (the newest sample's time) [s].
 
-        Steps keep to a clock of ``period`` anchored at the first sample, so a stream faster
-        than the model (100 Hz samples, a 50 Hz model) steps the model at its own rate; a
-        sample up to a tenth of a period early counts as on time (timestamps of 1.7e9 s carry
-        rounding and jitter), and after a gap the clock restarts at the sample. Each due
-        step's time and the values held then are queued for :meth:`take_steps`.
+        Steps keep to a clock of ``period`` anchored ``phase`` periods after the first sample,
+        so a stream faster than the model (100 Hz samples, a 50 Hz model) steps the model at
+        its own rate; a sample up to a tenth of a period early counts as on time (timestamps
+        of 1.7e9 s carry rounding and jitter). After a gap the step is at once and the clock
+        keeps its phase: the next step is at its first tick at least 0.9 period later. Each
+        due step's time and the values held then are queued for :meth:`take_steps`.
         """
+        if self.next_step_time == -math.inf:
+            self.next_step_time = sensor_time + self.phase * period
         if sensor_time < self.next_step_time - 0.1 * period:
             return False
         if sensor_time - self.next_step_time > period:
-            self.next_step_time = sensor_time + period
+            ticks = math.ceil((sensor_time + 0.9 * period - self.next_step_time) / period)
+            self.next_step_time += ticks * period
         else:
             self.next_step_time += period
         self.steps.append((sensor_time, dict(self.values)))
