@@ -69,6 +69,23 @@ def test_model_clock_tolerates_jitter_and_keeps_its_phase_after_a_gap():
     assert s.step_due(t0 + 7.06, 0.02)
 
 
+def test_a_sender_clock_set_back_restarts_the_model_clock():
+    # the samples keep their sequence (they are the newest) but are stamped an hour earlier
+    # (the PLC's clock was corrected): the model must go on stepping at its rate, not wait
+    # an hour for the sensor time to come back
+    s = Session(1)
+    t0 = 1.8e9
+    assert sum(s.step_due(t0 + k / 100.0, 0.02) for k in range(100)) == 50
+    back = t0 - 3600.0
+    due = [k for k in range(100) if s.step_due(back + k / 100.0, 0.02)]
+    assert due == list(range(0, 100, 2))
+    # jitter of a few milliseconds back is not a clock set back
+    s = Session(1)
+    assert s.step_due(t0, 0.02)
+    assert not s.step_due(t0 - 0.003, 0.02)
+    assert s.step_due(t0 + 0.02, 0.02)
+
+
 def test_the_phase_sequence_spreads_any_run_of_cranes_over_the_period():
     assert [step_phase(k) for k in range(8)] == [0, 0.5, 0.25, 0.75, 0.125, 0.625, 0.375, 0.875]
     for n in (2, 4, 8, 16):

@@ -106,11 +106,15 @@ class Session:
         so a stream faster than the model (100 Hz samples, a 50 Hz model) steps the model at
         its own rate; a sample up to a tenth of a period early counts as on time (timestamps
         of 1.7e9 s carry rounding and jitter). After a gap the step is at once and the clock
-        keeps its phase: the next step is at its first tick at least 0.9 period later. Each
-        due step's time and the values held then are queued for :meth:`take_steps`.
+        keeps its phase: the next step is at its first tick at least 0.9 period later. A
+        sender's clock set back (a newer sample stamped more than a period before the last
+        step) restarts the clock at that sample, so that the crane is still judged. Each due
+        step's time and the values held then are queued for :meth:`take_steps`.
         """
         if self.next_step_time == -math.inf:
             self.next_step_time = sensor_time + self.phase * period
+        elif sensor_time < self.next_step_time - 2.0 * period:
+            self.next_step_time = sensor_time
         if sensor_time < self.next_step_time - 0.1 * period:
             return False
         if sensor_time - self.next_step_time > period:
