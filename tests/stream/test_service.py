@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import asyncio
-import itertools
 import os
 from collections.abc import Sequence
 
@@ -279,8 +278,8 @@ def test_a_backlog_is_judged_step_by_step_on_the_model_clock(
 class CountingEstimator(RailGapEstimator):
     """Records the cranes of each model call and when it came."""
 
-    def __init__(self, crane) -> None:
-        super().__init__(crane)
+    def __init__(self, crane, sample_rate: float = 100.0) -> None:
+        super().__init__(crane, sample_rate)
         self.calls: list[tuple[float, tuple[int, ...]]] = []
 
     def step(self, keys, x):
@@ -300,17 +299,13 @@ def test_cranes_due_within_the_batch_interval_share_one_model_call(tmp_path, cra
         )
         loop = asyncio.get_running_loop()
         try:
-            sent = {cid: list(itertools.islice(Emulator(runs["calm"], crane_ids=[cid])
-                                               .datagrams(1.8e9), 2))
-                    for cid in (1, 2, 3)}  # fmt: skip
+            first = {cid: next(iter(Emulator(runs["calm"], crane_ids=[cid]).datagrams(1.8e9)))
+                     for cid in (1, 2, 3)}  # fmt: skip
             t0 = loop.time()
-            service.datagram_received(sent[1][0][2], (LOOPBACK, 1))
+            service.datagram_received(first[1][2], (LOOPBACK, 1))
             await asyncio.sleep(0.01)
-            # the later cranes' clocks are out of phase with the first's (step_phase): their
-            # first steps fall due on their second samples
-            for cid in (2, 3):
-                for _, _, data in sent[cid]:
-                    service.datagram_received(data, (LOOPBACK, 1))
+            service.datagram_received(first[2][2], (LOOPBACK, 1))
+            service.datagram_received(first[3][2], (LOOPBACK, 1))
             await asyncio.sleep(2 * interval)
         finally:
             await stop(service, store, transport)
@@ -320,6 +315,25 @@ def test_cranes_due_within_the_batch_interval_share_one_model_call(tmp_path, cra
     assert [keys for _, keys in calls] == [(1,), (2, 3)]
     assert calls[0][0] - t0 < interval / 2  # alone: no wait
     assert calls[1][0] - calls[0][0] >= interval * 0.95  # together, after the interval
+
+
+def test_aligned_cranes_fall_due_on_alternate_samples_of_a_slower_model(tmp_path, crane, runs):
+    # four cranes sampling at 100 Hz on the same tick, a 50 Hz model: the clocks' phases
+    # (step_phase) put two cranes on each sample, where all four fell due on every second one
+    async def main():
+        estimator = CountingEstimator(crane, sample_rate=50.0)
+        service, store, _, transport = await start(tmp_path, crane, estimator, batch_interval=0.0)
+        try:
+            streams = [Emulator(runs["calm"], crane_ids=[c]).datagrams(1.8e9) for c in range(1, 5)]
+            for _ in range(6):
+                for stream in streams:
+                    service.datagram_received(next(stream)[2], (LOOPBACK, 1))
+                await asyncio.sleep(0.02)  # this sample's batch runs
+        finally:
+            await stop(service, store, transport)
+        return [keys for _, keys in estimator.calls]
+
+    assert asyncio.run(main()) == [(1, 3), (2, 4)] * 3
 
 
 def test_metrics_expose_the_counts_in_prometheus_text():

@@ -72,13 +72,15 @@ def test_model_clock_tolerates_jitter_and_keeps_its_phase_after_a_gap():
 def test_a_sender_clock_set_back_restarts_the_model_clock():
     # the samples keep their sequence (they are the newest) but are stamped an hour earlier
     # (the PLC's clock was corrected): the model must go on stepping at its rate, not wait
-    # an hour for the sensor time to come back
-    s = Session(1)
+    # an hour for the sensor time to come back, and keep its phase (the cranes of a station
+    # whose time source steps back must not all line up)
     t0 = 1.8e9
-    assert sum(s.step_due(t0 + k / 100.0, 0.02) for k in range(100)) == 50
-    back = t0 - 3600.0
-    due = [k for k in range(100) if s.step_due(back + k / 100.0, 0.02)]
-    assert due == list(range(0, 100, 2))
+    for phase, first in ((0.0, 0), (0.5, 1)):
+        s = Session(1, phase=phase)
+        assert sum(s.step_due(t0 + k / 100.0, 0.02) for k in range(100)) == 50
+        back = t0 - 3600.0
+        due = [k for k in range(100) if s.step_due(back + k / 100.0, 0.02)]
+        assert due == list(range(first, 100, 2))
     # jitter of a few milliseconds back is not a clock set back
     s = Session(1)
     assert s.step_due(t0, 0.02)
@@ -86,13 +88,62 @@ def test_a_sender_clock_set_back_restarts_the_model_clock():
     assert s.step_due(t0 + 0.02, 0.02)
 
 
-def test_the_phase_sequence_spreads_any_run_of_cranes_over_the_period():
-    assert [step_phase(k) for k in range(8)] == [0, 0.5, 0.25, 0.75, 0.125, 0.625, 0.375, 0.875]
-    for n in (2, 4, 8, 16):
-        for start in range(5):
-            phases = sorted(step_phase(k) for k in range(start, start + n))
-            gaps = np.diff([*phases, phases[0] + 1.0])
-            assert gaps.max() <= 2.0 / n + 1e-12  # no part of the period left bare
+def test_the_model_clock_does_not_drift_over_hours():
+    # adding 0.02 s to 1.8e9 s rounds to 0.0199999809 s: summed, the ticks would slide 3.4 ms
+    # an hour across the samples and, after about 2.3 h, step on an odd 100 Hz sample
+    s = Session(1)
+    t0 = 1.8e9
+    hours = 3
+    last, odd = None, 0
+    for k in range(hours * 360_000):
+        if s.step_due(t0 + k / 100.0, 0.02):
+            odd += k % 2
+            last = k
+        if k % 4096 == 0:
+            s.take_steps()
+    assert odd == 0
+    assert last == hours * 360_000 - 2
+
+
+def test_phases_on_the_sample_grid_step_a_jittered_stream_evenly():
+    # each tick on a nominal sample time, where the early-sample tolerance (a tenth of the
+    # period) is as far from a sample as with phase 0: every interval is one period
+    rng = np.random.default_rng(3)
+
+    def intervals(phase: float, rate: float, model: float) -> set[int]:
+        s = Session(1, phase=phase)
+        k = np.arange(4000)
+        times = 1.8e9 + k / rate + rng.normal(0.0, 0.0002, k.size)
+        due = [j for j, t in zip(k.tolist(), times, strict=True) if s.step_due(t, 1 / model)]
+        return set(np.diff(due).tolist())
+
+    for rate, model in ((100.0, 50.0), (200.0, 50.0), (100.0, 25.0)):
+        for ordinal in range(8):
+            phase = step_phase(ordinal, rate / model)
+            assert intervals(phase, rate, model) == {round(rate / model)}, (rate, ordinal)
+    # off the grid (1/16 of 20 ms) the tolerance's edge is 0.75 ms from a sample: the same
+    # jitter then makes some steps a sample early or late
+    assert intervals(1 / 16, 100.0, 50.0) != {2}
+
+
+def test_the_phases_spread_any_run_of_cranes_over_the_samples_of_a_period():
+    assert [step_phase(k, 8.0) for k in range(8)] == [
+        0,
+        0.5,
+        0.25,
+        0.75,
+        0.125,
+        0.625,
+        0.375,
+        0.875,
+    ]
+    assert [step_phase(k) for k in range(4)] == [0, 0.5, 0, 0.5]  # 100 Hz, a 50 Hz model
+    for slots in (2, 4, 8, 16):
+        for start in range(9):  # any run of `slots` cranes takes every sample once
+            phases = [step_phase(k, float(slots)) for k in range(start, start + slots)]
+            assert sorted(phases) == [j / slots for j in range(slots)]
+    # a stream no faster than the model: every sample is a step, nothing to spread
+    assert {step_phase(k, r) for k in range(8) for r in (0.5, 1.0, 1.9)} == {0.0}
 
 
 @pytest.mark.parametrize(("phase", "first"), [(0.0, 0), (0.5, 1), (0.25, 1), (0.75, 2)])

@@ -93,7 +93,8 @@ class ServiceConfig:
     key
         Shared HMAC key; with one, untagged or badly tagged datagrams are rejected.
     sample_rate
-        Expected sensor rate per crane [Hz], for the stale bound.
+        Expected sensor rate per crane [Hz], for the stale bound and the model clocks' phases
+        (:func:`~cranesense.stream.session.step_phase`).
     stale_periods
         Sample periods without a valid sample after which a crane is UNKNOWN.
     window
@@ -407,7 +408,9 @@ class CraneService:
                 msg.crane_id,
                 self.config.window,
                 keep_readings=self.fusing,
-                phase=step_phase(len(self.sessions)),
+                phase=step_phase(
+                    len(self.sessions), self.config.sample_rate / self.estimator.sample_rate
+                ),
             )
             self.metrics.sessions.set(len(self.sessions))
         why = session.admit(msg.sequence)
@@ -747,8 +750,8 @@ class CraneService:
             return False
         try:
             self._sock.recv(1, socket.MSG_PEEK)
-        except OSError:  # nothing waiting (EAGAIN), or the socket closed
-            return False
+        except OSError:  # nothing waiting (EAGAIN), or the socket closed; Windows reports a
+            return False  # truncated peek as an error: there silence counts to the present
         return True
 
     # -- HTTP -----------------------------------------------------------------------------

@@ -12,21 +12,27 @@ from dataclasses import dataclass, field
 SEQUENCE_SPACE = 1 << 32
 
 
-def step_phase(ordinal: int) -> float:
+def step_phase(ordinal: int, samples_per_step: float = 2.0) -> float:
     """The model clock's phase for the ``ordinal``-th crane, as a fraction of the period.
 
-    The van der Corput sequence in base 2 (0, 1/2, 1/4, 3/4, 1/8, ...): any run of
-    consecutive cranes spreads evenly over the period, so cranes whose sample clocks are
-    aligned (a station's PLCs synchronised to one time source) do not all fall due on the same
-    sample, and a service's batches stay small and even.
+    ``samples_per_step`` is the sample rate over the model's rate. The phases are the base-2
+    van der Corput sequence (0, 1/2, 1/4, 3/4, ...) put onto the samples that fall in one
+    period, so that any run of consecutive cranes spreads evenly over them. Cranes whose
+    sample clocks are aligned (a station's PLCs synchronised to one time source) then do not
+    all fall due on the same sample, and each tick lands on a nominal sample time, as far from
+    the step's early-sample tolerance as phase 0. A stream no faster than the model (fewer
+    than two samples a step) has nothing to spread: phase 0.
     """
-    phase, unit, k = 0.0, 0.5, ordinal
+    slots = math.floor(samples_per_step + 1e-9)
+    if slots < 2:
+        return 0.0
+    vdc, unit, k = 0.0, 0.5, ordinal
     while k:
         if k & 1:
-            phase += unit
+            vdc += unit
         k >>= 1
         unit /= 2
-    return phase
+    return math.floor(vdc * slots) / samples_per_step
 
 
 def sequence_ahead(a: int, b: int) -> int:
@@ -62,7 +68,9 @@ class Session:
     values: dict[str, float] = field(default_factory=dict)
     sensor_time: float = float("nan")
     received: float = float("-inf")
-    next_step_time: float = float("-inf")
+    _anchor: float = float("nan")  # the model clock's tick 0 and how many ticks have passed:
+    _ticks: int = 0  # summing the period step by step would drift (0.02 s at 1.8e9 s: -3 ms/h)
+    _last_step: float = float("-inf")
     verdict: dict | None = None
     stale: bool = False
     model_version: int | None = None
@@ -102,26 +110,27 @@ class Session:
     def step_due(self, sensor_time: float, period: float) -> bool:
         """Whether a model step is due at ``sensor_time`` (the newest sample's time) [s].
 
-        Steps keep to a clock of ``period`` anchored ``phase`` periods after the first sample,
-        so a stream faster than the model (100 Hz samples, a 50 Hz model) steps the model at
-        its own rate; a sample up to a tenth of a period early counts as on time (timestamps
-        of 1.7e9 s carry rounding and jitter). After a gap the step is at once and the clock
-        keeps its phase: the next step is at its first tick at least 0.9 period later. A
-        sender's clock set back (a newer sample stamped more than a period before the last
-        step) restarts the clock at that sample, so that the crane is still judged. Each due
-        step's time and the values held then are queued for :meth:`take_steps`.
+        Steps keep to a clock of ``period`` whose ticks start ``phase`` periods after the
+        first sample, so a stream faster than the model (100 Hz samples, a 50 Hz model) steps
+        the model at its own rate; a sample up to a tenth of a period early counts as on time
+        (timestamps of 1.7e9 s carry rounding and jitter). After a gap the step is at once and
+        the clock keeps its phase: the next step is at its first tick at least 0.9 period
+        later. A sender's clock set back (a newer sample stamped more than a period before the
+        last step) starts the clock again from that sample, with its phase, so that the crane
+        is still judged. Each due step's time and the values held then are queued for
+        :meth:`take_steps`.
         """
-        if self.next_step_time == -math.inf:
-            self.next_step_time = sensor_time + self.phase * period
-        elif sensor_time < self.next_step_time - 2.0 * period:
-            self.next_step_time = sensor_time
-        if sensor_time < self.next_step_time - 0.1 * period:
+        if math.isnan(self._anchor) or sensor_time < self._last_step - period:
+            self._anchor, self._ticks = sensor_time + self.phase * period, 0
+            self._last_step = -math.inf
+        tick = self._anchor + self._ticks * period
+        if sensor_time < tick - 0.1 * period:
             return False
-        if sensor_time - self.next_step_time > period:
-            ticks = math.ceil((sensor_time + 0.9 * period - self.next_step_time) / period)
-            self.next_step_time += ticks * period
+        if sensor_time - tick > period:
+            self._ticks += math.ceil((sensor_time + 0.9 * period - tick) / period)
         else:
-            self.next_step_time += period
+            self._ticks += 1
+        self._last_step = sensor_time
         self.steps.append((sensor_time, dict(self.values)))
         return True
 
