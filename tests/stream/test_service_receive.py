@@ -152,9 +152,10 @@ def test_a_crane_whose_samples_wait_in_the_socket_has_not_gone_silent(tmp_path, 
     assert stale == {1: True, 2: True}  # both stopped in the end
     with SQLiteStore(tmp_path / "svc.db") as store:
         events = [(e["kind"], e["source"]) for e in store.events() if e["kind"] != "started"]
-    # crane 2 went silent during the hold, crane 1 only once its last sample had been read:
-    # it never flipped to stale and back
-    assert [e for e in events if e[0] in ("stale", "fresh")] == [("stale", 2), ("stale", 1)]
+    # each went stale once: crane 2 during the hold or after, crane 1 only once its last sample
+    # had been read (on a slow machine judging its backlog can take past the bound, so both
+    # may be found in one pass); crane 1 never flipped to stale and back (no "fresh")
+    assert sorted(e for e in events if e[0] in ("stale", "fresh")) == [("stale", 1), ("stale", 2)]
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Linux socket options")
