@@ -13,7 +13,7 @@ import time
 import pytest
 
 from cranesense.store.database import SQLiteStore
-from tests.service_process import CLI, get, running_service
+from tests.service_process import CLI, emulating, get, running_service
 
 STALE = 0.3  # --stale-periods 30 at 100 Hz [s]
 
@@ -126,3 +126,39 @@ def test_kill_minus_9_of_a_worker_under_load_unknown_restarted_nothing_committed
         assert [e["detail"]["worker"] for e in store.events("worker_lost")] == [0]
         reasons = [v for v in store.verdicts(2) if v["verdict"] == "UNKNOWN"]
         assert any("worker 0 stopped" in str(v["reasons"]) for v in reasons)
+
+
+def test_a_held_up_dispatcher_does_not_make_its_workers_cranes_look_silent(pool):
+    # the parent stopped for three stale bounds while both cranes send on: their datagrams wait
+    # in the parent's socket, which the workers see, so neither is reported stale (and loses
+    # its model state) and found fresh again; each goes stale once, after its last sample
+    proc, udp, base, db = pool
+    with emulating(udp, "plant", "--cranes", "2", "--duration", "60") as load:
+        until(
+            lambda: all(
+                cranes(base).get(c, {}).get("verdict", "UNKNOWN") != "UNKNOWN" for c in (1, 2)
+            ),
+            90,
+            "both cranes judged",
+        )
+        os.kill(proc.pid, signal.SIGSTOP)
+        try:
+            time.sleep(3 * STALE)
+        finally:
+            os.kill(proc.pid, signal.SIGCONT)
+        held = committed(base)
+        until(lambda: committed(base) > held + 100, 30, "the cranes judged again")
+        load.kill()
+    until(
+        lambda: all(cranes(base)[c]["verdict"] == "UNKNOWN" for c in (1, 2)),
+        30,
+        "both cranes stale once their samples stop",
+    )
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    with SQLiteStore(db) as store:
+        flips = sorted(
+            (e["kind"], e["source"]) for e in store.events() if e["kind"] in ("stale", "fresh")
+        )
+    assert flips == [("stale", 1), ("stale", 2)]

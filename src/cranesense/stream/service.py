@@ -249,6 +249,7 @@ class CraneService:
         self._sock: socket.socket | None = None
         self._stamped = False
         self._read_until = -math.inf  # the newest arrival read from the socket
+        self.upstream: socket.socket | None = None  # a worker's: the dispatcher's socket
         self._out: asyncio.DatagramTransport | None = None
         self._http: web.AppRunner | None = None
         self._watch: asyncio.Task | None = None
@@ -745,14 +746,9 @@ class CraneService:
             self._store_verdicts()
 
     def _socket_holds_data(self) -> bool:
-        """Whether a datagram waits in the service's socket, unread."""
-        if self._sock is None:
-            return False
-        try:
-            self._sock.recv(1, socket.MSG_PEEK)
-        except OSError:  # nothing waiting (EAGAIN), or the socket closed; Windows reports a
-            return False  # truncated peek as an error: there silence counts to the present
-        return True
+        """Whether a datagram waits unread in the service's socket or, for a worker, in the
+        dispatcher's (:attr:`upstream`): either way the service is behind its cranes."""
+        return any(_holds_data(s) for s in (self._sock, self.upstream) if s is not None)
 
     # -- HTTP -----------------------------------------------------------------------------
 
@@ -847,6 +843,19 @@ class CraneService:
         return web.Response(
             body=generate_latest(self.metrics.registry), content_type="text/plain", charset="utf-8"
         )
+
+
+_PEEK = socket.MSG_PEEK | getattr(socket, "MSG_DONTWAIT", 0)
+
+
+def _holds_data(sock: socket.socket) -> bool:
+    """Whether a datagram waits in ``sock``, unread (a peek: nothing is taken)."""
+    # MSG_DONTWAIT: a socket shared with another process may be in blocking mode there
+    try:
+        sock.recv(1, _PEEK)
+    except OSError:  # nothing waiting (EAGAIN), or the socket closed; Windows reports a
+        return False  # truncated peek as an error: there silence counts to the present
+    return True
 
 
 def _one(name: str) -> Callable[[dict[str, float]], tuple[float]]:

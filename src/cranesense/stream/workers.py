@@ -15,6 +15,11 @@ cranes unevenly, and a worker that dies has its cranes rehashed onto the others 
 returns), so one crane's sessions would live in two processes. Forwarding costs the parent one
 ``recv`` and one ``sendto`` per datagram (see docs/fusion.md for the figures).
 
+Each worker also holds the port's socket, only to peek at it: when the parent is held up (a long
+HTTP request, a stopped process) the backlog builds there, not in the workers' sockets, and a
+worker that counted its cranes' silence to the present would find them all stale and start them
+over as the backlog arrives.
+
 A worker that dies (even ``kill -9``) is seen at once through its process sentinel: its cranes
 are shown UNKNOWN (and an UNKNOWN verdict is stored for each) until the restarted worker judges
 their data again. What it had handed to the pipe is committed by the parent; nothing the parent
@@ -115,9 +120,18 @@ Builder = Callable[[], tuple[Any, Any, Any]]
 
 
 def _worker_main(
-    index: int, build: Builder, config: ServiceConfig, http_path: str, conn: Connection
+    index: int,
+    build: Builder,
+    config: ServiceConfig,
+    http_path: str,
+    conn: Connection,
+    upstream: socket.socket | None = None,
 ) -> None:
-    """A worker process: one :class:`CraneService` until SIGTERM or its parent is gone."""
+    """A worker process: one :class:`CraneService` until SIGTERM or its parent is gone.
+
+    ``upstream`` is the dispatcher's socket, only ever peeked at: while datagrams wait there
+    the worker is behind, not its cranes silent (see ``CraneService._watch_stale``).
+    """
     import gc
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the parent, which stops us
@@ -129,6 +143,7 @@ def _worker_main(
 
     async def run() -> None:
         service = CraneService(estimator, crane, store, wconfig, advisor=advisor)
+        service.upstream = upstream
 
         def routes(app: web.Application) -> None:
             async def snapshot(request: web.Request) -> web.Response:
@@ -319,7 +334,9 @@ class WorkerPool:
         w.port = None
         w.process = self._ctx.Process(
             target=_worker_main,
-            args=(w.index, self.build, self.config, path, send),
+            # the port's socket goes along (its descriptor passed at the spawn) for the
+            # worker to see the dispatcher's backlog; only this process reads from it
+            args=(w.index, self.build, self.config, path, send, self._sock),
             name=f"cranesense-worker-{w.index}",
             # not daemonic: a fused worker starts its own retraining process, which a daemon
             # may not; a worker whose parent is gone exits by itself (see _worker_main)
