@@ -336,6 +336,50 @@ def test_aligned_cranes_fall_due_on_alternate_samples_of_a_slower_model(tmp_path
     assert asyncio.run(main()) == [(1, 3), (2, 4)] * 3
 
 
+def test_a_sender_clock_set_back_starts_the_crane_over(tmp_path, crane, runs):
+    # the PLC's clock corrected an hour back mid-stream: the gust mean, the model state and the
+    # advice run on sensor time, so they start over (an hour of readings stamped ahead would
+    # stay in the 3 s gust mean for an hour and hide a calm or a rising wind), and it is logged
+    sent = [proto.decode(d) for _, _, d in Emulator(runs["storm"], crane_ids=[1]).datagrams(1.8e9)]
+    before = sent[:200]
+    after = [
+        proto.Sample(1, m.sequence, m.timestamp - 3600.0, {**m.values, "wind_speed": 5.0})
+        for m in sent[200:400]
+    ]
+    assert min(m.values["wind_speed"] for m in before) > 8.0
+
+    class Forgetting(RailGapEstimator):
+        def __init__(self, crane) -> None:
+            super().__init__(crane)
+            self.forgotten: list[int] = []
+
+        def forget(self, key):
+            self.forgotten.append(key)
+
+    async def main():
+        estimator = Forgetting(crane)
+        service, store, _, transport = await start(tmp_path, crane, estimator)
+        try:
+            for k, m in enumerate(before + after):
+                service.datagram_received(proto.encode_sample(m), (LOOPBACK, 1))
+                if k % 10 == 9:
+                    await asyncio.sleep(0.002)
+            await asyncio.sleep(0.05)
+            return service.sessions[1].verdict, estimator.forgotten
+        finally:
+            await stop(service, store, transport)
+
+    verdict, forgotten = asyncio.run(main())
+    assert forgotten == [1]
+    assert verdict["sensor_time"] == pytest.approx(after[-1].timestamp, abs=1e-6)
+    assert verdict["indicators"]["gust"] == pytest.approx(5.0, abs=1e-6)  # the new clock's only
+    with SQLiteStore(tmp_path / "svc.db") as store:
+        events = store.events("clock_set_back")
+    assert len(events) == 1
+    assert events[0]["detail"]["sensor_time"] == pytest.approx(after[0].timestamp, abs=1e-6)
+    assert events[0]["detail"]["last_step"] >= before[-2].timestamp
+
+
 def test_metrics_expose_the_counts_in_prometheus_text():
     from prometheus_client import generate_latest
     from prometheus_client.parser import text_string_to_metric_families

@@ -84,8 +84,27 @@ def test_a_sender_clock_set_back_restarts_the_model_clock():
     # jitter of a few milliseconds back is not a clock set back
     s = Session(1)
     assert s.step_due(t0, 0.02)
+    assert not s.clock_set_back(t0 - 0.003, 0.02)
     assert not s.step_due(t0 - 0.003, 0.02)
     assert s.step_due(t0 + 0.02, 0.02)
+
+
+def test_a_clock_set_back_drops_what_was_held_from_before():
+    # steps and readings queued before the set-back are stamped later than it: judged or
+    # filtered after its sample they would run the model backwards in time
+    t0 = 1.8e9
+    s = Session(1, keep_readings=True)
+    for seq, t in enumerate((t0, t0 + 0.01, t0 + 0.02)):
+        s.apply(seq, t, {"wind_speed": 10.0}, 0.0)
+        s.step_due(t, 0.02)
+    assert [t for t, _ in s.steps] == [t0, t0 + 0.02]
+    back = t0 - 3600.0
+    s.apply(3, back, {"wind_speed": 5.0}, 0.0)
+    assert s.clock_set_back(back, 0.02)
+    assert s.step_due(back, 0.02)
+    assert s.take_steps() == [(back, {"wind_speed": 5.0})]
+    assert s.take_readings() == {"wind_speed": (5.0,)}
+    assert s.last_step == back
 
 
 def test_the_model_clock_does_not_drift_over_hours():

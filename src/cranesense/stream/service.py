@@ -425,7 +425,20 @@ class CraneService:
             return row
         if was_stale:
             self.store.add_event(EventRow(time.time(), msg.crane_id, "fresh", {}))
-        if session.step_due(msg.timestamp, 1.0 / self.estimator.sample_rate):
+        period = 1.0 / self.estimator.sample_rate
+        if session.clock_set_back(msg.timestamp, period):
+            # the model state, the gust means and the advisor's wind run on sensor time: an
+            # hour of readings stamped ahead would stay in a 3 s mean for an hour
+            self._forget(msg.crane_id)
+            self.store.add_event(
+                EventRow(
+                    time.time(),
+                    msg.crane_id,
+                    "clock_set_back",
+                    {"last_step": session.last_step, "sensor_time": msg.timestamp},
+                )
+            )
+        if session.step_due(msg.timestamp, period):
             self._due.setdefault(msg.crane_id, received)
             if not self._scheduled:
                 self._scheduled = True
@@ -728,11 +741,7 @@ class CraneService:
             for cid, session in self.sessions.items():
                 if not session.stale and heard - session.received > limit:
                     session.stale = True
-                    self.estimator.forget(cid)
-                    self.storm.forget(cid)
-                    if self.advisor is not None:
-                        self.advisor.forget(cid)
-                        self._advice.pop(cid, None)
+                    self._forget(cid)
                     age = session.age(now)
                     self._emit(
                         cid,
@@ -744,6 +753,14 @@ class CraneService:
                     )
                     self.store.add_event(EventRow(time.time(), cid, "stale", {"age": age}))
             self._store_verdicts()
+
+    def _forget(self, cid: int) -> None:
+        """Start a crane's model state, storm criteria and advice over (its stream restarts)."""
+        self.estimator.forget(cid)
+        self.storm.forget(cid)
+        if self.advisor is not None:
+            self.advisor.forget(cid)
+            self._advice.pop(cid, None)
 
     def _socket_holds_data(self) -> bool:
         """Whether a datagram waits unread in the service's socket or, for a worker, in the

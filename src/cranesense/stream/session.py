@@ -115,12 +115,18 @@ class Session:
         the model at its own rate; a sample up to a tenth of a period early counts as on time
         (timestamps of 1.7e9 s carry rounding and jitter). After a gap the step is at once and
         the clock keeps its phase: the next step is at its first tick at least 0.9 period
-        later. A sender's clock set back (a newer sample stamped more than a period before the
-        last step) starts the clock again from that sample, with its phase, so that the crane
-        is still judged. Each due step's time and the values held then are queued for
-        :meth:`take_steps`.
+        later. A sender's clock set back (:meth:`clock_set_back`) starts the clock again from
+        that sample, with its phase, so that the crane is still judged; the steps and readings
+        held from before, stamped later, are dropped. Each due step's time and the values held
+        then are queued for :meth:`take_steps`.
         """
-        if math.isnan(self._anchor) or sensor_time < self._last_step - period:
+        set_back = self.clock_set_back(sensor_time, period)
+        if set_back:
+            # what is held from before is stamped later: judged or filtered after this sample,
+            # it would run the model and the filters backwards in time
+            self.readings = [r for r in self.readings if r[0] <= sensor_time]
+            self.steps = [s for s in self.steps if s[0] <= sensor_time]
+        if set_back or math.isnan(self._anchor):
             self._anchor, self._ticks = sensor_time + self.phase * period, 0
             self._last_step = -math.inf
         tick = self._anchor + self._ticks * period
@@ -133,6 +139,16 @@ class Session:
         self._last_step = sensor_time
         self.steps.append((sensor_time, dict(self.values)))
         return True
+
+    @property
+    def last_step(self) -> float:
+        """Sensor time of the last model step [s] (``-inf`` before the first)."""
+        return self._last_step
+
+    def clock_set_back(self, sensor_time: float, period: float) -> bool:
+        """Whether the newest sample, stamped ``sensor_time`` [s], sets the sender's clock back:
+        more than a ``period`` before the last step (a PLC's clock corrected; jitter is less)."""
+        return sensor_time < self._last_step - period
 
     def take_steps(self) -> list[tuple[float, dict[str, float]]]:
         """The steps due since the last call (sensor time, values held), oldest first."""
