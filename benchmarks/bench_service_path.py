@@ -7,15 +7,23 @@ the clock set to each step's time. The store takes the rows and drops them, so t
 service's Python alone: what a batch of K cranes costs the verdict path, free of the VM's noise
 that a real-time run through sockets adds. The heap is frozen after set-up, as ``serve`` does.
 
+With ``--contend`` each run is repeated beside a process that keeps another core busy, as the
+store's writer and the emulator do in a live run: on a virtual machine whose cores share a
+physical one (or its caches), the same Python then costs more per datagram.
+
 Run: ``python benchmarks/bench_service_path.py MODEL_DIR [--cranes 150] [--steps 400]
-[--repeat 3]``; compare two versions of the code with ``PYTHONPATH=OTHER/src`` in the same hour.
+[--repeat 3] [--contend]``; compare two versions of the code with ``PYTHONPATH=OTHER/src`` in the
+same hour.
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import gc
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -113,6 +121,21 @@ def run_once(model: str, scenario: str, cranes: int, steps: int) -> dict[str, fl
         gc.unfreeze()
 
 
+@contextlib.contextmanager
+def busy_core(on: bool):
+    """A process spinning on another core while the block runs (nothing when ``on`` is False)."""
+    if not on:
+        yield
+        return
+    spin = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        time.sleep(0.3)  # started and scheduled
+        yield
+    finally:
+        spin.kill()
+        spin.wait()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("model", type=Path)
@@ -120,17 +143,24 @@ def main() -> None:
     ap.add_argument("--cranes", type=int, default=150)
     ap.add_argument("--steps", type=int, default=400, help="sample steps timed (100 Hz)")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument(
+        "--contend", action="store_true", help="repeat each run beside a busy core as well"
+    )
     args = ap.parse_args()
     for r in range(args.repeat):
-        f = run_once(str(args.model), args.scenario, args.cranes, args.steps)
-        core = f["total_us_per_datagram"] * 1e-6 * args.cranes * 100.0
-        print(
-            f"run {r + 1}: {args.cranes} cranes, {args.steps} sample steps, {f['verdicts']} "
-            f"verdicts: receive {f['receive_us_per_datagram']:.1f} us per datagram, judge "
-            f"{f['judge_us_per_verdict']:.1f} us per verdict; {f['total_us_per_datagram']:.1f} "
-            f"us per datagram in all, {core:.0%} of a core at 100 Hz",
-            flush=True,
-        )
+        for contended in (False, True) if args.contend else (False,):
+            with busy_core(contended):
+                f = run_once(str(args.model), args.scenario, args.cranes, args.steps)
+            core = f["total_us_per_datagram"] * 1e-6 * args.cranes * 100.0
+            where = " beside a busy core" if contended else ""
+            print(
+                f"run {r + 1}{where}: {args.cranes} cranes, {args.steps} sample steps, "
+                f"{f['verdicts']} verdicts: receive {f['receive_us_per_datagram']:.1f} us per "
+                f"datagram, judge {f['judge_us_per_verdict']:.1f} us per verdict; "
+                f"{f['total_us_per_datagram']:.1f} us per datagram in all, {core:.0%} of a core "
+                "at 100 Hz",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":
