@@ -2,9 +2,11 @@
 
 Two ways, measured in one run on loopback:
 
-* the dispatcher by crane id (what :mod:`cranesense.stream.workers` does): per datagram one
-  ``recv`` from the public socket, the crane id from the header, one ``sendto`` to the worker's
-  loopback port; timed against a bare ``recv`` loop (the raw receive rate) on the same data;
+* the dispatcher by crane id: per datagram one ``recv`` from the public socket, the crane id
+  from the header, one ``sendto`` to the worker's loopback port; and as
+  :mod:`cranesense.stream.workers` does it, with the kernel's arrival stamp read (``recvmsg``)
+  and sent before the datagram; both timed against a bare ``recv`` loop (the raw receive rate)
+  on the same data;
 * ``SO_REUSEPORT``: N sockets on one port, the kernel picking one per sender address and port;
   counted: how the cranes spread when each sends from its own socket, and when all share one
   (the emulator, or a plant gateway).
@@ -20,6 +22,8 @@ import time
 from collections import Counter
 
 from cranesense.stream import protocol as proto
+from cranesense.stream.service import FORWARD_STAMP
+from cranesense.stream.sockets import ANCILLARY_SIZE, arrival_time, stamp_arrivals
 from cranesense.stream.sockets import grow_receive_buffer as _grow_receive_buffer
 from cranesense.stream.workers import CRANE_ID, pick_worker
 
@@ -37,7 +41,8 @@ def _fill(sock: socket.socket, datagrams: list[bytes]) -> None:
 
 
 def dispatch_rates(n: int, cranes: int, workers: int = 2) -> dict[str, float]:
-    """Datagrams per second: a bare recv loop, and recv + crane id + sendto a worker."""
+    """Datagrams per second: a bare recv loop, recv + crane id + sendto a worker, and the
+    same with the arrival stamp read and forwarded (``stamped``)."""
     datagrams = [_sample(1 + k % cranes, k) for k in range(n)]
     sinks = []
     for _ in range(workers):
@@ -51,19 +56,31 @@ def dispatch_rates(n: int, cranes: int, workers: int = 2) -> dict[str, float]:
     rx.setblocking(False)
     fwd = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     out: dict[str, float] = {}
-    for mode in ("recv", "dispatch"):
+    stamped = stamp_arrivals(rx)
+    time.sleep(0.2)  # the kernel's deferred switch to arrival stamps
+    pack = FORWARD_STAMP.pack
+    for mode in ("recv", "dispatch", "stamped"):
         _fill(rx, datagrams)
         got = 0
         t0 = time.perf_counter()
         while True:
             try:
-                d = rx.recv(proto.MAX_DATAGRAM + 1)
+                if mode == "stamped":
+                    d, anc, _, _ = rx.recvmsg(proto.MAX_DATAGRAM + 1, ANCILLARY_SIZE)
+                else:
+                    d = rx.recv(proto.MAX_DATAGRAM + 1)
             except BlockingIOError:
                 break
             got += 1
             if mode == "dispatch":
                 cid = int.from_bytes(d[CRANE_ID], "little")
                 fwd.sendto(d, sinks[pick_worker(cid, workers)])
+            elif mode == "stamped":
+                cid = int.from_bytes(d[CRANE_ID], "little")
+                stamp = arrival_time(anc) if stamped else None
+                fwd.sendto(
+                    pack(t0 if stamp is None else stamp) + d, sinks[pick_worker(cid, workers)]
+                )
         dt = time.perf_counter() - t0
         out[mode] = got / dt
         out[f"{mode}_received"] = got
@@ -108,7 +125,9 @@ def main() -> None:
     print(
         f"bare recv: {r['recv']:,.0f} datagrams/s ({1e6 / r['recv']:.1f} us each, "
         f"{r['recv_received']:.0f} read); recv + dispatch: {r['dispatch']:,.0f} datagrams/s "
-        f"({1e6 / r['dispatch']:.1f} us each, {r['dispatch_received']:.0f} read)"
+        f"({1e6 / r['dispatch']:.1f} us each, {r['dispatch_received']:.0f} read); with the "
+        f"arrival stamp read and forwarded: {r['stamped']:,.0f} datagrams/s "
+        f"({1e6 / r['stamped']:.1f} us each, {r['stamped_received']:.0f} read)"
     )
     for k in (4, a.cranes):
         print(

@@ -131,7 +131,8 @@ def test_kill_minus_9_of_a_worker_under_load_unknown_restarted_nothing_committed
 def test_a_held_up_dispatcher_does_not_make_its_workers_cranes_look_silent(pool):
     # the parent stopped for three stale bounds while both cranes send on: their datagrams wait
     # in the parent's socket, which the workers see, so neither is reported stale (and loses
-    # its model state) and found fresh again; each goes stale once, after its last sample
+    # its model state) and found fresh again; each goes stale once, after its last sample, and
+    # the verdicts of what waited are as late as they were
     proc, udp, base, db = pool
     with emulating(udp, "plant", "--cranes", "2", "--duration", "60") as load:
         until(
@@ -149,6 +150,9 @@ def test_a_held_up_dispatcher_does_not_make_its_workers_cranes_look_silent(pool)
         held = committed(base)
         until(lambda: committed(base) > held + 100, 30, "the cranes judged again")
         load.kill()
+    # what waited in the parent's socket is timed from its arrival there, not the forwarding
+    waited = [w["latency"]["max"] for w in json.loads(get(base + "/health"))["workers"]]
+    assert max(waited) >= 2 * STALE
     until(
         lambda: all(cranes(base)[c]["verdict"] == "UNKNOWN" for c in (1, 2)),
         30,

@@ -18,16 +18,22 @@ from cranesense.spec import load_scenario
 from cranesense.store.database import SQLiteStore
 from cranesense.stream import protocol as proto
 from cranesense.stream.emulator import Emulator
-from cranesense.stream.service import DRAIN, VERDICT_COLUMNS, CraneService, ServiceConfig
+from cranesense.stream.service import (
+    DRAIN,
+    FORWARD_STAMP,
+    VERDICT_COLUMNS,
+    CraneService,
+    ServiceConfig,
+)
 from cranesense.stream.sockets import bind_udp
 from tests.stream.test_protocol_batch import KEY, datagrams
 
 LOOPBACK = "127.0.0.1"
 
 
-async def started(tmp_path, crane, key=None, stale_periods=1e3):
+async def started(tmp_path, crane, key=None, stale_periods=1e3, dispatcher=None):
     """A rail-gap service on a free loopback port (no HTTP, by default never stale) and its
-    store."""
+    store; with ``dispatcher``, a worker taking stamped datagrams from that address."""
     store = SQLiteStore(
         tmp_path / "svc.db", [c.name for c in proto.CHANNELS], list(VERDICT_COLUMNS)
     )
@@ -35,7 +41,13 @@ async def started(tmp_path, crane, key=None, stale_periods=1e3):
         RailGapEstimator(crane),
         crane,
         store,
-        ServiceConfig(listen=(LOOPBACK, 0), http=None, key=key, stale_periods=stale_periods),
+        ServiceConfig(
+            listen=(LOOPBACK, 0),
+            http=None,
+            key=key,
+            stale_periods=stale_periods,
+            dispatcher=dispatcher,
+        ),
     )
     await service.start()
     return service, store
@@ -80,6 +92,43 @@ def test_a_burst_is_counted_as_the_scalar_decoder_counts_it(tmp_path, crane, key
     accepted, rejections = asyncio.run(main())
     assert accepted == valid >= 400
     assert rejections == dict(expected)
+
+
+def test_a_worker_times_datagrams_from_the_dispatchers_stamp_and_takes_no_others(tmp_path, crane):
+    # a worker of `serve --workers` gets each datagram behind its arrival at the port: the
+    # time it waited in the dispatcher counts in its latency; one sent to the worker's port
+    # from elsewhere is refused, stamp or not
+    waited = 0.3
+    data = datagrams(np.random.default_rng(9), 40, None)
+
+    async def main():
+        dispatcher = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        dispatcher.bind((LOOPBACK, 0))
+        other = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        service, store = await started(tmp_path, crane, dispatcher=dispatcher.getsockname()[:2])
+        arrived = time.time() - waited
+        for d in data:
+            other.sendto(FORWARD_STAMP.pack(arrived) + d, service.listen_address)
+        await all_counted(service, len(data))
+        refused = (service.accepted, dict(service.rejections))
+        for d in data:
+            dispatcher.sendto(FORWARD_STAMP.pack(arrived) + d, service.listen_address)
+        await all_counted(service, 2 * len(data))
+        await asyncio.sleep(0.05)
+        latencies = list(service._latencies)
+        for s in (dispatcher, other):
+            s.close()
+        await service.stop()
+        store.close()
+        return refused, latencies
+
+    (accepted_from_other, rejections), latencies = asyncio.run(main())
+    assert accepted_from_other == 0
+    assert rejections == {"not_from_dispatcher": len(data)}
+    assert latencies, "no verdict was issued"
+    # every verdict counts the wait before the forwarding, and no more than the test's run
+    assert min(latencies) >= waited - 0.01
+    assert max(latencies) < waited + 10.0
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="kernel arrival stamps: Linux")

@@ -24,6 +24,7 @@ import itertools
 import math
 import operator
 import socket
+import struct
 import time
 from collections import Counter, deque
 from collections.abc import Callable, Sequence
@@ -75,6 +76,9 @@ nominal loads (a brake margin without wind is stored as infinity)."""
 _SEVERITY = {v: v.severity for v in Verdict}
 """A verdict's rank by plain lookup (the property costs a call at every crane's step)."""
 DRAIN = 128
+FORWARD_STAMP = struct.Struct("<d")
+"""What a dispatcher puts before each datagram it forwards: the arrival at the port [s, Unix
+time]."""
 """Datagrams read per wake-up before a batch is judged: bounds the wait of the first one."""
 
 
@@ -116,6 +120,10 @@ class ServiceConfig:
     http_path
         A UNIX socket path for the HTTP API instead of ``http`` (a worker of
         :mod:`cranesense.stream.workers` answers its parent there, in a private folder).
+    dispatcher
+        A worker's dispatcher: datagrams are taken only from this address, each behind the
+        arrival stamp the dispatcher read at the port (:data:`FORWARD_STAMP`), so that the
+        time one waited in the dispatcher counts in its latency and its crane's silence.
     """
 
     listen: Address = ("127.0.0.1", 47800)
@@ -130,6 +138,7 @@ class ServiceConfig:
     adhesion_factor: float = 1.0
     http_ssl: object | None = None
     http_path: str | None = None
+    dispatcher: Address | None = None
 
     def __post_init__(self) -> None:
         if not 0.0 < self.adhesion_factor <= 1.0:
@@ -359,17 +368,20 @@ class CraneService:
         # stamps, from the wake-up (a datagram read later is not younger)
         to_clock = time.time() - woke
         recv, recvmsg = sock.recv, sock.recvmsg  # type: ignore[union-attr]
-        for _ in range(DRAIN):
-            try:
-                if stamped:
-                    data, ancillary, _, _ = recvmsg(proto.MAX_DATAGRAM + 1, ANCILLARY_SIZE)
-                    stamp = arrival_time(ancillary)
-                else:
-                    data, stamp = recv(proto.MAX_DATAGRAM + 1), None
-            except OSError:  # nothing left (EAGAIN) or the socket closed
-                break
-            datagrams.append(data)
-            arrivals.append(woke if stamp is None else min(woke, stamp - to_clock))
+        if self.config.dispatcher is not None:
+            self._read_forwarded(datagrams, arrivals, woke, to_clock)
+        else:
+            for _ in range(DRAIN):
+                try:
+                    if stamped:
+                        data, ancillary, _, _ = recvmsg(proto.MAX_DATAGRAM + 1, ANCILLARY_SIZE)
+                        stamp = arrival_time(ancillary)
+                    else:
+                        data, stamp = recv(proto.MAX_DATAGRAM + 1), None
+                except OSError:  # nothing left (EAGAIN) or the socket closed
+                    break
+                datagrams.append(data)
+                arrivals.append(woke if stamp is None else min(woke, stamp - to_clock))
         if not datagrams:
             return
         self._read_until = max(self._read_until, max(arrivals))
@@ -382,6 +394,25 @@ class CraneService:
                 rows.append(row)
         if rows:
             self.store.add_samples(rows)
+
+    def _read_forwarded(
+        self, datagrams: list[bytes], arrivals: list[float], woke: float, to_clock: float
+    ) -> None:
+        """A worker's read: the dispatcher's datagrams, each timed from its stamp."""
+        recvfrom = self._sock.recvfrom  # type: ignore[union-attr]
+        dispatcher = self.config.dispatcher
+        head = FORWARD_STAMP.size
+        unpack = FORWARD_STAMP.unpack_from
+        for _ in range(DRAIN):
+            try:
+                data, addr = recvfrom(head + proto.MAX_DATAGRAM + 1)
+            except OSError:  # nothing left (EAGAIN) or the socket closed
+                break
+            if addr[:2] != dispatcher or len(data) < head:
+                self._reject("not_from_dispatcher")  # the worker's port is not the plant's
+                continue
+            datagrams.append(data[head:])
+            arrivals.append(min(woke, unpack(data)[0] - to_clock))
 
     def datagram_received(self, data: bytes, addr: Address) -> None:
         """Take one datagram (the socket reader takes them in batches)."""

@@ -4,10 +4,13 @@ The parent process owns the UDP port, the database (its single writer), the HTTP
 page and ``/metrics``. It reads each datagram's crane id from the fixed header (offset 8, no
 checks: the worker checks CRC, HMAC and sequence) and forwards the datagram unchanged to worker
 ``crane_id % N`` over loopback UDP, so a crane always lands on the same worker, and on the same
-one again after a restart. Each worker is a full :class:`~cranesense.stream.service.CraneService`
-on its own loopback port; its store is a :class:`RemoteStore` that hands every accepted sample,
-verdict and event to the parent through a pipe, and its HTTP API listens on a UNIX socket in a
-private folder (mode 0700) that only the parent reads.
+one again after a restart. Before the datagram goes the kernel's stamp of its arrival at the
+port: the worker times its latency and its crane's silence from then, not from the forwarding,
+and takes datagrams from the dispatcher's address alone. Each worker is a full
+:class:`~cranesense.stream.service.CraneService` on its own loopback port; its store is a
+:class:`RemoteStore` that hands every accepted sample, verdict and event to the parent through a
+pipe, and its HTTP API listens on a UNIX socket in a private folder (mode 0700) that only the
+parent reads.
 
 A dispatcher rather than ``SO_REUSEPORT``: the kernel hashes a sender's address and port, so a
 plant whose cranes share one gateway socket would all land on one worker, the hash spreads a few
@@ -52,8 +55,8 @@ from prometheus_client.parser import text_string_to_metric_families
 from cranesense.safety import Verdict
 from cranesense.store.database import EventRow, VerdictRow
 from cranesense.stream import protocol as proto
-from cranesense.stream.service import DRAIN, CraneService, ServiceConfig
-from cranesense.stream.sockets import bind_udp
+from cranesense.stream.service import DRAIN, FORWARD_STAMP, CraneService, ServiceConfig
+from cranesense.stream.sockets import ANCILLARY_SIZE, arrival_time, bind_udp, stamp_arrivals
 from cranesense.stream.sockets import dumps as _dumps
 
 CRANE_ID = slice(8, 12)
@@ -233,6 +236,7 @@ class WorkerPool:
         self._dir = ""
         self._sock: socket.socket | None = None
         self._out: socket.socket | None = None
+        self._stamped = False
         self._http: web.AppRunner | None = None
         self._client: dict[int, aiohttp.ClientSession] = {}
         self._poll: asyncio.Task | None = None
@@ -253,10 +257,12 @@ class WorkerPool:
         self._dir = tempfile.mkdtemp(prefix="cranesense-workers-")  # mode 0700
         sock = self._sock = bind_udp(self.config.listen, self.config.receive_buffer)
         self.listen_address = sock.getsockname()[:2]
+        self._stamped = stamp_arrivals(sock)
         out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         out.setblocking(False)
         with contextlib.suppress(OSError):
             out.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, self.config.receive_buffer)
+        out.bind(("127.0.0.1", 0))  # the workers take datagrams from this address alone
         self._out = out
         for w in self.workers:
             self._spawn(w)
@@ -336,7 +342,7 @@ class WorkerPool:
             target=_worker_main,
             # the port's socket goes along (its descriptor passed at the spawn) for the
             # worker to see the dispatcher's backlog; only this process reads from it
-            args=(w.index, self.build, self.config, path, send, self._sock),
+            args=(w.index, self.build, self._worker_config(), path, send, self._sock),
             name=f"cranesense-worker-{w.index}",
             # not daemonic: a fused worker starts its own retraining process, which a daemon
             # may not; a worker whose parent is gone exits by itself (see _worker_main)
@@ -349,6 +355,10 @@ class WorkerPool:
         )
         w.reader.start()
         self._loop.add_reader(w.process.sentinel, self._died, w)
+
+    def _worker_config(self) -> ServiceConfig:
+        dispatcher = self._out.getsockname()[:2] if self._out is not None else None
+        return replace(self.config, dispatcher=dispatcher)
 
     def _read(self, w: _Worker, conn: Connection) -> None:
         """Commit a worker's rows as they come (a thread per worker: a pickled batch can be
@@ -422,13 +432,18 @@ class WorkerPool:
     # -- receiving ------------------------------------------------------------------------
 
     def _drain(self) -> None:
-        recv = self._sock.recv  # type: ignore[union-attr]
+        recvmsg = self._sock.recvmsg  # type: ignore[union-attr]
         send = self._out.sendto  # type: ignore[union-attr]
+        pack = FORWARD_STAMP.pack
+        stamped = self._stamped
         workers = self.workers
         n = len(workers)
+        woke = time.time()
         for _ in range(DRAIN):
             try:
-                data = recv(proto.MAX_DATAGRAM + 1)
+                data, ancillary, _, _ = recvmsg(
+                    proto.MAX_DATAGRAM + 1, ANCILLARY_SIZE if stamped else 0
+                )
             except (BlockingIOError, InterruptedError):
                 return
             except OSError:
@@ -440,8 +455,10 @@ class WorkerPool:
             if w.port is None:
                 self.dropped["worker_down"] += 1
                 continue
+            # the arrival at the port goes along: the worker times the datagram from it
+            stamp = arrival_time(ancillary) if stamped else None
             try:
-                send(data, ("127.0.0.1", w.port))
+                send(pack(woke if stamp is None else stamp) + data, ("127.0.0.1", w.port))
             except (BlockingIOError, InterruptedError):
                 self.dropped["worker_busy"] += 1
             except OSError:
