@@ -145,6 +145,27 @@ def test_phases_on_the_sample_grid_step_a_jittered_stream_evenly():
     assert intervals(1 / 16, 100.0, 50.0) != {2}
 
 
+def test_half_a_sample_early_keeps_a_jittered_stream_on_its_samples():
+    # the clock starts at the first sample's stamp, here 1.5 ms late, and 0.5 ms of jitter
+    # follows: with a tenth of the period (2 ms) as the early bound some ticks' samples come
+    # in just beyond it and the step slips a sample; half a sample interval (5 ms) holds
+    rng = np.random.default_rng(11)
+    k = np.arange(20_000)
+    times = 1.8e9 + k / 100.0 + rng.normal(0.0, 0.0005, k.size)
+    times[0] += 0.0015
+
+    def intervals(early):
+        out = set()
+        for phase in (0.0, 0.5):
+            s = Session(1, phase=phase)
+            due = [j for j, t in zip(k.tolist(), times, strict=True) if s.step_due(t, 0.02, early)]
+            out |= set(np.diff(due).tolist())
+        return out
+
+    assert intervals(0.005) == {2}
+    assert intervals(None) != {2}  # the default bound: some steps a sample off
+
+
 def test_the_phases_spread_any_run_of_cranes_over_the_samples_of_a_period():
     assert [step_phase(k, 8.0) for k in range(8)] == [
         0,

@@ -76,10 +76,10 @@ nominal loads (a brake margin without wind is stored as infinity)."""
 _SEVERITY = {v: v.severity for v in Verdict}
 """A verdict's rank by plain lookup (the property costs a call at every crane's step)."""
 DRAIN = 128
+"""Datagrams read per wake-up before a batch is judged: bounds the wait of the first one."""
 FORWARD_STAMP = struct.Struct("<d")
 """What a dispatcher puts before each datagram it forwards: the arrival at the port [s, Unix
 time]."""
-"""Datagrams read per wake-up before a batch is judged: bounds the wait of the first one."""
 
 
 @dataclass(frozen=True)
@@ -469,7 +469,9 @@ class CraneService:
                     {"last_step": session.last_step, "sensor_time": msg.timestamp},
                 )
             )
-        if session.step_due(msg.timestamp, period):
+        # half a sample early is still this tick's sample (the next one is half a sample late)
+        early = min(0.5 / self.config.sample_rate, 0.5 * period)
+        if session.step_due(msg.timestamp, period, early):
             self._due.setdefault(msg.crane_id, received)
             if not self._scheduled:
                 self._scheduled = True

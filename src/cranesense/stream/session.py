@@ -107,18 +107,20 @@ class Session:
             self.readings.append((sensor_time, values))
         return True
 
-    def step_due(self, sensor_time: float, period: float) -> bool:
+    def step_due(self, sensor_time: float, period: float, early: float | None = None) -> bool:
         """Whether a model step is due at ``sensor_time`` (the newest sample's time) [s].
 
         Steps keep to a clock of ``period`` whose ticks start ``phase`` periods after the
         first sample, so a stream faster than the model (100 Hz samples, a 50 Hz model) steps
-        the model at its own rate; a sample up to a tenth of a period early counts as on time
-        (timestamps of 1.7e9 s carry rounding and jitter). After a gap the step is at once and
-        the clock keeps its phase: the next step is at its first tick at least 0.9 period
-        later. A sender's clock set back (:meth:`clock_set_back`) starts the clock again from
-        that sample, with its phase, so that the crane is still judged; the steps and readings
-        held from before, stamped later, are dropped. Each due step's time and the values held
-        then are queued for :meth:`take_steps`.
+        the model at its own rate; a sample up to ``early`` seconds before a tick counts as on
+        time (default a tenth of the period): timestamps carry jitter, and the clock starts at
+        the first sample's. The service passes half a sample interval, as far as can be from
+        the samples either side. After a gap the step is at once and the clock keeps its
+        phase: the next step is at its first tick at least 0.9 period later. A sender's clock
+        set back (:meth:`clock_set_back`) starts the clock again from that sample, with its
+        phase, so that the crane is still judged; the steps and readings held from before,
+        stamped later, are dropped. Each due step's time and the values held then are queued
+        for :meth:`take_steps`.
         """
         set_back = self.clock_set_back(sensor_time, period)
         if set_back:
@@ -130,7 +132,7 @@ class Session:
             self._anchor, self._ticks = sensor_time + self.phase * period, 0
             self._last_step = -math.inf
         tick = self._anchor + self._ticks * period
-        if sensor_time < tick - 0.1 * period:
+        if sensor_time < tick - (0.1 * period if early is None else early):
             return False
         if sensor_time - tick > period:
             self._ticks += math.ceil((sensor_time + 0.9 * period - tick) / period)
