@@ -156,3 +156,50 @@ def _wait_down(n: SparkplugNode) -> bool:
     while n.connected.is_set() and time.monotonic() < deadline:
         time.sleep(0.02)
     return not n.connected.is_set()
+
+
+def test_after_a_reconnect_no_crane_has_data_before_its_birth(broker, subscriber, tmp_path):
+    # verdicts keep changing through a broker restart, and the node ticks every millisecond:
+    # after the new NBIRTH each crane's DBIRTH must come before any DDATA of it (a host
+    # cannot read aliases it has not been given; Sparkplug B 3.0, "Device Birth")
+    cranes = range(1, 21)
+    cfg = SparkplugConfig(
+        broker.url, MQTT_USER, MQTT_PASSWORD, "plant", "edge-1", tmp_path / "state", rate=1000.0
+    )
+    n = SparkplugNode(cfg)
+    publish = n._publish
+
+    async def waiting_publish(client, topic, payload):
+        # as aiomqtt does when the packet cannot go out at once: the loop runs meanwhile
+        await asyncio.sleep(0.002)
+        await publish(client, topic, payload)
+
+    n._publish = waiting_publish
+    asyncio.run(n.start())
+    try:
+        for cid in cranes:
+            n.offer(cid, {**verdict("SAFE"), "crane_id": cid})
+        subscriber.wait(lambda: len(subscriber.of("DBIRTH")) == len(cranes), 10, "DBIRTHs")
+        broker.kill()
+        _wait_down(n)
+        broker.start()
+        deadline = time.monotonic() + 30
+        k = 0
+        while len(subscriber.of("NBIRTH")) < 2 or k < 400:
+            assert time.monotonic() < deadline, "no second NBIRTH"
+            k += 1
+            for cid in cranes:
+                n.offer(cid, {**verdict("SAFE", 80_000.0 + k), "crane_id": cid})
+            time.sleep(0.005)
+    finally:
+        asyncio.run(n.stop())
+    topics = [t for t, _ in subscriber.messages]
+    second = [i for i, t in enumerate(topics) if "/NBIRTH/" in t][1]
+    born: set[str] = set()
+    for t in topics[second:]:
+        kind, device = t.split("/")[2], t.split("/")[-1]
+        if kind == "DBIRTH":
+            born.add(device)
+        elif kind == "DDATA":
+            assert device in born, f"{device}: DDATA before its DBIRTH"
+    assert len(born) == len(cranes)

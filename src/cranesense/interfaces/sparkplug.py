@@ -263,11 +263,13 @@ class SparkplugNode(ThreadedPublisher):
                     self.counts["connects"] += 1
                     delay = 0.5
                     await client.subscribe(self.topic("NCMD"), qos=1)
+                    # the births first, then what was kept, then the deaths (no data
+                    # may follow a DDEATH); the live changes wait for the births (kept
+                    # meanwhile, as while away): a DDATA between the NBIRTH and its crane's
+                    # DBIRTH would reach a host that has not seen the crane's metrics
+                    await self._birth(client, deaths=False)
                     self._client = client
                     self.connected.set()
-                    # the births first, then what was kept, then the deaths (no data
-                    # may follow a DDEATH)
-                    await self._birth(client, deaths=False)
                     await self._flush(client)
                     await self._deaths(client)
                     listen = asyncio.create_task(self._listen(client))
