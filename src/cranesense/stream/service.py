@@ -227,6 +227,13 @@ class CraneService:
     data-model fusion loop: all its readings are filtered, the wheel loads are the fused
     estimate, drift, retraining and model swaps are stored as events, and a sensor the model
     needs that is dead or stuck makes the verdict UNKNOWN.
+
+    Attributes
+    ----------
+    upstream
+        A worker's view of the dispatcher's socket (set by :mod:`cranesense.stream.workers`),
+        only peeked at: datagrams waiting there mean the service is behind, not its cranes
+        silent. None in one process.
     """
 
     def __init__(
@@ -258,7 +265,7 @@ class CraneService:
         self._sock: socket.socket | None = None
         self._stamped = False
         self._read_until = -math.inf  # the newest arrival read from the socket
-        self.upstream: socket.socket | None = None  # a worker's: the dispatcher's socket
+        self.upstream: socket.socket | None = None
         self._out: asyncio.DatagramTransport | None = None
         self._http: web.AppRunner | None = None
         self._watch: asyncio.Task | None = None
