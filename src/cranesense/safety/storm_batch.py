@@ -424,10 +424,10 @@ def assess_storm_batch(
     fired = [i for i, f in enumerate(flag_list) if f & _FIRED]
     if fired:
         rows = np.asarray(fired)
-        speed_l, position_l, gaps_l = (
-            x[rows][:, cols].tolist() for cols in (_SPEED, _POSITION, _GAPS)
+        xr = x[rows]
+        speed_l, position_l, gaps_l, brake_l = (
+            xr[:, cols].tolist() for cols in (_SPEED, _POSITION, _GAPS, _BRAKE)
         )
-        brake_l = x[rows][:, _BRAKE].tolist()
         margin_l, hold_l, force_l = margin[rows].tolist(), hold[rows].tolist(), force[rows].tolist()
         cycles_l = cycles[rows].tolist()
         row_of = {i: r for r, i in enumerate(fired)}

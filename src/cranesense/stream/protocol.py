@@ -17,6 +17,7 @@ import struct
 import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -171,9 +172,11 @@ class Reason(enum.StrEnum):
     OUT_OF_RANGE = "out_of_range"
 
 
-@dataclass(frozen=True)
-class Sample:
+class Sample(NamedTuple):
     """A sensor sample: channel name -> value (only the channels sent)."""
+
+    # a named tuple, not a frozen dataclass: one is built per datagram, and a frozen
+    # dataclass's __init__ costs three times a tuple's
 
     crane_id: int
     sequence: int

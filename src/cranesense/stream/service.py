@@ -684,9 +684,10 @@ class CraneService:
         advice, advised_values, flags = (
             advised if advised is not None else self._advise(cid, session)
         )
+        name = verdict.value  # an enum's value is a Python-level property: read it once
         session.verdict = {
             "crane_id": cid,
-            "verdict": verdict.value,
+            "verdict": name,
             "criteria": list(criteria),
             "reasons": reasons,
             "indicators": indicators,
@@ -706,25 +707,23 @@ class CraneService:
         for sink in self._sinks:
             sink.offer(cid, session.verdict)  # notes it; the sink publishes at its own rate
         counts = self.metrics.counts
-        counts.verdicts[verdict.value] += 1
+        counts.verdicts[name] += 1
         for c in criteria:
             counts.criteria[c] += 1
         if math.isfinite(received):
-            self.metrics.counts.observe(now - received)
+            counts.observe(now - received)
             self._latencies.append(now - received)
-        shown = {**indicators, **advised_values, "data_age": age}
-        values = {**shown, **nominal_columns} if nominal_columns else shown
+        values = {**indicators, **advised_values, "data_age": age, **(nominal_columns or {})}
         # stored with the batch (one queue hand-over for all its cranes)
-        self._verdict_rows.append(
-            VerdictRow(cid, wall, verdict.value, criteria, version, values, reasons)
-        )
+        self._verdict_rows.append(VerdictRow(cid, wall, name, criteria, version, values, reasons))
         if self._out is not None:
+            shown = {**indicators, **advised_values, "data_age": age}
             self._verdict_seq += 1
             msg = proto.VerdictMessage(
                 cid,
                 self._verdict_seq,
                 wall,
-                proto.Verdict[verdict.value],
+                proto.Verdict[name],
                 tuple(c for c in criteria if c in proto.CRITERIA),
                 version,
                 shown,
