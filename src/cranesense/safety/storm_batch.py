@@ -230,6 +230,11 @@ _DISAGREES = 1 << 21
 _GUST_KNOWN = 1 << 22
 _DANGER = 1 << 23
 _FIRED = 1 << 24
+# any of a criterion's bits (per wheel, per carriage): most fired rows skip the other loops
+_ANY_LIFT = 0b1111 * _LIFT
+_ANY_RUNAWAY = 0b11 * (_OVERSPEED | _BRAKED_MOVING)
+_ANY_END = 0b11 * (_IMPACT | _EXHAUSTED)
+_ANY_MARGIN = 0b11 * (_MARGIN_DANGER | _MARGIN_WARN)
 # the kernel's parameters, in the order of _Constants.params
 (
     _P_HALF_RHO,
@@ -450,53 +455,58 @@ def assess_storm_batch(
         criteria: list[str] = []
         messages: list[str] = []
         runaway: list[tuple[str, float]] = []
-        for j, w in enumerate(WHEELS):
-            if f & (_LIFT << j):
-                criteria.append("lift_off")
-                messages.append(
-                    f"{w} wheel measured off its rail (gap {gaps[j] * 1e3:.1f} mm, "
-                    f"tolerance {lim.rail_gap_tolerance * 1e3:g} mm)"
-                )
-        for j, k in enumerate(storm.CARRIAGES):
-            v = speed[j]
-            if f & (_BRAKED_MOVING << j):
-                runaway.append((k, v))
-                messages.append(f"{k} runaway: {v:+.2f} m/s with its brake applied")
-            elif f & (_OVERSPEED << j):
-                runaway.append((k, v))
-                messages.append(
-                    f"{k} runaway: {v:+.2f} m/s, above {1 + lim.runaway_overspeed:g} x its "
-                    f"rated {c.rated[j]:g} m/s"
-                )
+        if f & _ANY_LIFT:
+            for j, w in enumerate(WHEELS):
+                if f & (_LIFT << j):
+                    criteria.append("lift_off")
+                    messages.append(
+                        f"{w} wheel measured off its rail (gap {gaps[j] * 1e3:.1f} mm, "
+                        f"tolerance {lim.rail_gap_tolerance * 1e3:g} mm)"
+                    )
+        if f & _ANY_RUNAWAY:
+            for j, k in enumerate(storm.CARRIAGES):
+                v = speed[j]
+                if f & (_BRAKED_MOVING << j):
+                    runaway.append((k, v))
+                    messages.append(f"{k} runaway: {v:+.2f} m/s with its brake applied")
+                elif f & (_OVERSPEED << j):
+                    runaway.append((k, v))
+                    messages.append(
+                        f"{k} runaway: {v:+.2f} m/s, above {1 + lim.runaway_overspeed:g} x its "
+                        f"rated {c.rated[j]:g} m/s"
+                    )
         if runaway:
             criteria.append("runaway")
-        for j, k in enumerate(storm.CARRIAGES):
-            if f & (_IMPACT << j):
-                criteria.append("buffer_impact")
-                messages.append(
-                    f"{k} into its end buffer at {abs(speed[j]):.2f} m/s "
-                    f"(rated {c.buffer_speed[j]:g} m/s)"
-                )
-            elif f & (_EXHAUSTED << j):
-                at = position[j]
-                past = at - c.high[j] if at > c.high[j] else c.low[j] - at
-                criteria.append("buffer_impact")
-                messages.append(
-                    f"{k} {past:.2f} m past its travel end: the buffer's stroke of "
-                    f"{c.stroke[j]:g} m is exhausted"
-                )
-        for j, k in enumerate(storm.CARRIAGES):
-            if f & ((_MARGIN_DANGER | _MARGIN_WARN) << j):
-                alarm = bool(f & (_MARGIN_DANGER << j))
-                word = "alarm" if alarm else "warning"
-                limit = lim.brake_margin_alarm if alarm else lim.brake_margin_warning
-                how = "brakes" if brake_l[r][j] >= 0.5 else "drive"
-                criteria.append("brake_margin")
-                messages.append(
-                    f"{k} brake margin {margin_l[r][j]:.2f} ({how} {hold_l[r][j] / 1e3:,.1f} kN "
-                    f"against {force_l[r][j] / 1e3:,.1f} kN of wind along its rails; {word} "
-                    f"below {limit:g})"
-                )
+        if f & _ANY_END:
+            for j, k in enumerate(storm.CARRIAGES):
+                if f & (_IMPACT << j):
+                    criteria.append("buffer_impact")
+                    messages.append(
+                        f"{k} into its end buffer at {abs(speed[j]):.2f} m/s "
+                        f"(rated {c.buffer_speed[j]:g} m/s)"
+                    )
+                elif f & (_EXHAUSTED << j):
+                    at = position[j]
+                    past = at - c.high[j] if at > c.high[j] else c.low[j] - at
+                    criteria.append("buffer_impact")
+                    messages.append(
+                        f"{k} {past:.2f} m past its travel end: the buffer's stroke of "
+                        f"{c.stroke[j]:g} m is exhausted"
+                    )
+        if f & _ANY_MARGIN:
+            for j, k in enumerate(storm.CARRIAGES):
+                if f & ((_MARGIN_DANGER | _MARGIN_WARN) << j):
+                    alarm = bool(f & (_MARGIN_DANGER << j))
+                    word = "alarm" if alarm else "warning"
+                    limit = lim.brake_margin_alarm if alarm else lim.brake_margin_warning
+                    how = "brakes" if brake_l[r][j] >= 0.5 else "drive"
+                    criteria.append("brake_margin")
+                    messages.append(
+                        f"{k} brake margin {margin_l[r][j]:.2f} ({how} "
+                        f"{hold_l[r][j] / 1e3:,.1f} kN against {force_l[r][j] / 1e3:,.1f} kN "
+                        f"of wind along its rails; {word} "
+                        f"below {limit:g})"
+                    )
         if f & (_WIND_DANGER | _WIND_WARN):
             alarm = bool(f & _WIND_DANGER)
             word, limit = ("alarm", limit_list[i][1]) if alarm else ("pre-alarm", limit_list[i][0])

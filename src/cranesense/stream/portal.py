@@ -28,6 +28,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
+from numba import njit
 
 from cranesense.safety import Verdict, storm
 from cranesense.safety import stability as st
@@ -46,14 +47,54 @@ class PortalResult(NamedTuple):
     """One crane's portal judgement at one model step.
 
     ``indicators`` go into the verdict's values (datagram, store); ``portal`` is the
-    verdict's ``portal`` object for HTTP and the live page (docs/interfaces.md).
+    verdict's ``portal`` object for HTTP and the live page (docs/interfaces.md): a dict, or
+    a :class:`ClearedPortal` that reads as one.
     """
 
     verdict: Verdict
     criteria: tuple[str, ...]
     messages: list[str]
     indicators: dict[str, float]
-    portal: dict[str, Any]
+    portal: Mapping[str, Any]
+
+
+class ClearedPortal(Mapping[str, Any]):
+    """The ``portal`` object of a crane the screen cleared, laid out when first read.
+
+    The screen clears most cranes at every model step, while the HTTP API and the live page
+    read a verdict's portal a few times a second: its dicts are made for those reads only.
+    """
+
+    __slots__ = ("_args", "_made")
+
+    def __init__(
+        self, loads: list[float], change: list[float], margin: float, trolley_x: float, span: float
+    ) -> None:
+        self._args = (loads, change, margin, trolley_x, span)
+        self._made: dict[str, Any] | None = None
+
+    def _dict(self) -> dict[str, Any]:
+        if self._made is None:
+            loads, change, margin, trolley_x, span = self._args
+            self._made = {
+                "corner_loads": dict(zip(CORNERS, loads, strict=True)),
+                "corner_load_change": dict(zip(CORNERS, change, strict=True)),
+                "lifted": [],
+                "stability_margin": margin,
+                "stability_margin_from": "corner_loads",
+                "trolley_x": trolley_x,
+                "span": span,
+            }
+        return self._made
+
+    def __getitem__(self, key: str) -> Any:
+        return self._dict()[key]
+
+    def __iter__(self):
+        return iter(self._dict())
+
+    def __len__(self) -> int:
+        return len(self._dict())
 
 
 class _Statics(NamedTuple):
@@ -91,6 +132,20 @@ class PortalJudge:
             st.speed_factor(crane, crane.gantry.rail_height) if self.enabled else 1.0
         )
         self._statics: dict[float, _Statics] = {}
+        self._rows: dict[float, tuple[float, ...]] = {}
+        if self.enabled:
+            lim, ga = crane.safety, crane.gantry
+            self._screen_params = np.array(
+                [
+                    ga.span / 2.0,
+                    ga.base / 2.0,
+                    lim.wheel_load_tolerance,
+                    lim.corner_load_warning,
+                    lim.stability_margin_warning,
+                    SCREEN,
+                    MARGIN_CAP,
+                ]
+            )
 
     def _of(self, hoisted_mass: float) -> _Statics:
         s = self._statics.get(hoisted_mass)
@@ -111,6 +166,17 @@ class PortalJudge:
                 self._statics.clear()
             self._statics[hoisted_mass] = s
         return s
+
+    def _row(self, hoisted_mass: float) -> tuple[float, ...]:
+        """:meth:`_of` laid out for :func:`_screen`: base and slope per corner, weight, moments."""
+        r = self._rows.get(hoisted_mass)
+        if r is None:
+            s = self._of(hoisted_mass)
+            r = (*s.base, *s.slope, s.weight, s.mx0, s.mx_per_x, s.my)
+            if len(self._rows) > 256:
+                self._rows.clear()
+            self._rows[hoisted_mass] = r
+        return r
 
     def _screen_margin(self, s: _Statics, n: list[float], x: float) -> float:
         """The measured stability margin (the definition of ``measured_stability_margin``)."""
@@ -204,43 +270,20 @@ class PortalJudge:
         if not self.enabled or n == 0:
             return [None] * n
         x = np.array([list(map(v.get, _SCREENED, _NANS)) for v in values], dtype=float)
+        stat = np.array([self._row(m) for m in hoisted_mass], dtype=float)
+        change = np.empty((n, 4))
+        margin = np.empty(n)
+        screened = np.empty(n, dtype=np.bool_)
+        lifted = np.empty(n, dtype=np.bool_)
+        _screen(x, stat, self._screen_params, change, margin, screened, lifted)
         loads, tx = x[:, :4], x[:, 4]
-        statics = [self._of(m) for m in hoisted_mass]
-        base = np.array([s.base for s in statics])
-        slope = np.array([s.slope for s in statics])
-        weight, mx0, mx_per_x, my = np.array(
-            [(s.weight, s.mx0, s.mx_per_x, s.my) for s in statics]
-        ).T
-        lim = self.crane.safety
-        ga = self.crane.gantry
-        a, b = ga.span / 2.0, ga.base / 2.0
-        with np.errstate(all="ignore"):
-            nominal = base + tx[:, None] * slope
-            change = (loads - nominal) / nominal
-            mx = mx0 + mx_per_x * tx
-            margin = np.full(n, MARGIN_CAP)
-            for stab, resist in (  # the terms of _screen_margin, in its order
-                (weight * a - mx, 2 * a * (loads[:, 0] + loads[:, 1])),
-                (weight * a + mx, 2 * a * (loads[:, 2] + loads[:, 3])),
-                (weight * b - my, 2 * b * (loads[:, 0] + loads[:, 2])),
-                (weight * b + my, 2 * b * (loads[:, 1] + loads[:, 3])),
-            ):
-                over = stab - resist
-                margin = np.where(over * MARGIN_CAP > stab, np.minimum(margin, stab / over), margin)
-            near = (
-                (loads <= lim.wheel_load_tolerance * nominal / SCREEN).any(axis=1)
-                | (np.abs(change) >= SCREEN * lim.corner_load_warning).any(axis=1)
-                | (margin < lim.stability_margin_warning / SCREEN)
-            )
-            lifted = loads <= lim.wheel_load_tolerance * nominal
-        screened = np.isfinite(x[:, :5]).all(axis=1) & ~near
-        span = ga.span
+        span = self.crane.gantry.span
         out: list[PortalResult | None] = []
         rows = zip(
             screened.tolist(),
             loads.tolist(),
             change.tolist(),
-            lifted.any(axis=1).tolist(),
+            lifted.tolist(),
             margin.tolist(),
             tx.tolist(),
             strict=True,
@@ -251,16 +294,9 @@ class PortalJudge:
                 continue
             indicators = dict(zip(CORNER_CHANNELS, row, strict=True))
             indicators["stability_margin"] = m
-            portal = {
-                "corner_loads": dict(zip(CORNERS, row, strict=True)),
-                "corner_load_change": dict(zip(CORNERS, ch, strict=True)),
-                "lifted": [],
-                "stability_margin": m,
-                "stability_margin_from": "corner_loads",
-                "trolley_x": t,
-                "span": span,
-            }
-            out.append(PortalResult(Verdict.SAFE, (), [], indicators, portal))
+            out.append(
+                PortalResult(Verdict.SAFE, (), [], indicators, ClearedPortal(row, ch, m, t, span))
+            )
         return out
 
     def wind_margin(
@@ -305,3 +341,54 @@ def portal_channels(crane: CraneSpec, channels: Mapping[str, np.ndarray]) -> dic
         factor = st.speed_factor(crane, crane.gantry.rail_height)
         out[GIRDER_WIND] = np.asarray(out["wind_speed"], dtype=float) * factor
     return out
+
+
+@njit(cache=True, error_model="numpy")
+def _screen(x, stat, p, change, margin, screened, lifted):
+    """The screen of :meth:`PortalJudge.judge_batch`, one pass per crane.
+
+    ``x``: the four corner loads (``CORNERS`` order) and ``trolley_x``; ``stat``: the rows of
+    :meth:`PortalJudge._row`; ``p``: half span, half base, the lift tolerance, the corner load
+    warning, the margin warning, :data:`SCREEN` and the margin's cap. The same operations in
+    the same order as :meth:`PortalJudge.judge` and ``_screen_margin``.
+    """
+    a, b, tol, warn, margin_warn, screen, cap = p[0], p[1], p[2], p[3], p[4], p[5], p[6]
+    for i in range(x.shape[0]):
+        t = x[i, 4]
+        finite = np.isfinite(t)
+        near = False
+        up = False
+        for j in range(4):
+            load = x[i, j]
+            if not np.isfinite(load):
+                finite = False
+            nominal = stat[i, j] + t * stat[i, 4 + j]
+            c = (load - nominal) / nominal
+            change[i, j] = c
+            if load <= tol * nominal / screen or abs(c) >= screen * warn:
+                near = True
+            if load <= tol * nominal:
+                up = True
+        weight, mx0, mx_per_x, my = stat[i, 8], stat[i, 9], stat[i, 10], stat[i, 11]
+        mx = mx0 + mx_per_x * t
+        n0, n1, n2, n3 = x[i, 0], x[i, 1], x[i, 2], x[i, 3]
+        best = cap
+        for k in range(4):
+            if k == 0:  # about rail B
+                stab, resist = weight * a - mx, 2 * a * (n0 + n1)
+            elif k == 1:  # about rail A
+                stab, resist = weight * a + mx, 2 * a * (n2 + n3)
+            elif k == 2:  # about end 2
+                stab, resist = weight * b - my, 2 * b * (n0 + n2)
+            else:  # about end 1
+                stab, resist = weight * b + my, 2 * b * (n1 + n3)
+            over = stab - resist
+            if over * cap > stab:
+                v = stab / over
+                if best == best and (v != v or v < best):  # NaN wins, as in np.minimum
+                    best = v
+        margin[i] = best
+        if best < margin_warn / screen:
+            near = True
+        screened[i] = finite and not near
+        lifted[i] = up

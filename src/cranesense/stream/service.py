@@ -48,7 +48,7 @@ from cranesense.safety.storm_batch import StormJudge, StormResult
 from cranesense.spec import WHEELS, CraneSpec
 from cranesense.store.database import EventRow, SampleRow, SQLiteStore, VerdictRow
 from cranesense.stream import protocol as proto
-from cranesense.stream.portal import CORNER_CHANNELS, PortalJudge, PortalResult
+from cranesense.stream.portal import CORNER_CHANNELS, ClearedPortal, PortalJudge, PortalResult
 from cranesense.stream.session import Session, step_phase
 from cranesense.stream.sockets import ANCILLARY_SIZE, arrival_time, bind_udp, stamp_arrivals
 from cranesense.stream.sockets import dumps as _dumps
@@ -853,6 +853,8 @@ class CraneService:
         v["data_age"] = session.age(self.clock())
         if isinstance(v.get("storm"), StormResult):
             v["storm"] = _storm_json(v["storm"])
+        if isinstance(v.get("portal"), ClearedPortal):
+            v["portal"] = dict(v["portal"])
         if isinstance(v.get("fusion"), Fused):
             v["fusion"] = _fusion_json(v["fusion"])
         return v
