@@ -429,10 +429,7 @@ def assess_storm_batch(
     fired = [i for i, f in enumerate(flag_list) if f & _FIRED]
     if fired:
         rows = np.asarray(fired)
-        xr = x[rows]
-        speed_l, position_l, gaps_l, brake_l = (
-            xr[:, cols].tolist() for cols in (_SPEED, _POSITION, _GAPS, _BRAKE)
-        )
+        x_l = x[rows].tolist()  # whole rows: a crane's few columns are read in Python below
         margin_l, hold_l, force_l = margin[rows].tolist(), hold[rows].tolist(), force[rows].tolist()
         cycles_l = cycles[rows].tolist()
         row_of = {i: r for r, i in enumerate(fired)}
@@ -451,7 +448,7 @@ def assess_storm_batch(
             out.append(StormResult(Verdict.SAFE, (), [], shown))
             continue
         r = row_of[i]
-        speed, position, gaps = speed_l[r], position_l[r], gaps_l[r]
+        xi = x_l[r]
         criteria: list[str] = []
         messages: list[str] = []
         runaway: list[tuple[str, float]] = []
@@ -460,12 +457,12 @@ def assess_storm_batch(
                 if f & (_LIFT << j):
                     criteria.append("lift_off")
                     messages.append(
-                        f"{w} wheel measured off its rail (gap {gaps[j] * 1e3:.1f} mm, "
+                        f"{w} wheel measured off its rail (gap {xi[_GAPS[j]] * 1e3:.1f} mm, "
                         f"tolerance {lim.rail_gap_tolerance * 1e3:g} mm)"
                     )
         if f & _ANY_RUNAWAY:
             for j, k in enumerate(storm.CARRIAGES):
-                v = speed[j]
+                v = xi[_SPEED[j]]
                 if f & (_BRAKED_MOVING << j):
                     runaway.append((k, v))
                     messages.append(f"{k} runaway: {v:+.2f} m/s with its brake applied")
@@ -482,11 +479,11 @@ def assess_storm_batch(
                 if f & (_IMPACT << j):
                     criteria.append("buffer_impact")
                     messages.append(
-                        f"{k} into its end buffer at {abs(speed[j]):.2f} m/s "
+                        f"{k} into its end buffer at {abs(xi[_SPEED[j]]):.2f} m/s "
                         f"(rated {c.buffer_speed[j]:g} m/s)"
                     )
                 elif f & (_EXHAUSTED << j):
-                    at = position[j]
+                    at = xi[_POSITION[j]]
                     past = at - c.high[j] if at > c.high[j] else c.low[j] - at
                     criteria.append("buffer_impact")
                     messages.append(
@@ -499,7 +496,7 @@ def assess_storm_batch(
                     alarm = bool(f & (_MARGIN_DANGER << j))
                     word = "alarm" if alarm else "warning"
                     limit = lim.brake_margin_alarm if alarm else lim.brake_margin_warning
-                    how = "brakes" if brake_l[r][j] >= 0.5 else "drive"
+                    how = "brakes" if xi[_BRAKE[j]] >= 0.5 else "drive"
                     criteria.append("brake_margin")
                     messages.append(
                         f"{k} brake margin {margin_l[r][j]:.2f} ({how} "
