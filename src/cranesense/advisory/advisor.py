@@ -16,6 +16,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from cranesense.advisory.table import AdviceTable, Lookup, table_for
 from cranesense.advisory.wind_alarm import WindAlarm, WindAlarmState
@@ -228,15 +229,14 @@ class Advisor:
                 crane_id, now, 0.0, 0.0, 0.0, True, ("no wind measurement",), st.alarm.state,
                 math.nan, math.nan, math.nan, math.nan, hoisted, limits, 0.0, 0.0, 0.0,
             )  # fmt: skip
-        rows = st.wind.view()
-        t, v = rows[:, 0], rows[:, 1]
-        mean = float(v.mean())
         # the horizon's recent mean too, so that a rising storm is not averaged away
-        recent = float(v[int(np.searchsorted(t, now - self.settings.horizon)) :].mean())
-        intensity = float(v.std() / mean) if mean > 1.0 else 0.0
-        direction = math.atan2(float(rows[:, 3].mean()), float(rows[:, 2].mean()))
+        mean, recent, std, cos, sin, gust = _statistics(
+            st.wind.view(), now - self.settings.horizon, GUST_SECONDS
+        )
+        intensity = std / mean if mean > 1.0 else 0.0
+        direction = math.atan2(sin, cos)
         return self.decide(
-            crane_id, now, st.alarm.state, mean, max(mean, recent), intensity, _gust(t, v),
+            crane_id, now, st.alarm.state, mean, max(mean, recent), intensity, gust,
             direction, hoisted,
         )  # fmt: skip
 
@@ -336,12 +336,43 @@ class Advisor:
         )
 
 
-def _gust(t: np.ndarray, v: np.ndarray) -> float:
-    """Highest ``GUST_SECONDS`` running mean of the samples."""
-    csum = np.concatenate([[0.0], np.cumsum(v)])
-    start = np.searchsorted(t, t - GUST_SECONDS, side="left")
-    idx = np.arange(v.size)
-    return float(np.max((csum[idx + 1] - csum[start]) / (idx + 1 - start)))
+@njit(cache=True)
+def _statistics(rows, recent_from, gust_seconds):
+    """Mean speed, mean since ``recent_from`` [s] (NaN if no sample is that late), standard
+    deviation, mean cosine and sine of the direction, and the highest ``gust_seconds``
+    running mean of a wind history's rows (time, speed, cos, sin), in a few passes: every
+    crane refreshes once a second, where a dozen numpy calls on its minute each cost more."""
+    n = rows.shape[0]
+    total = cos = sin = 0.0
+    for i in range(n):
+        total += rows[i, 1]
+        cos += rows[i, 2]
+        sin += rows[i, 3]
+    mean = total / n
+    square = recent = 0.0
+    k = n
+    for i in range(n):
+        d = rows[i, 1] - mean
+        square += d * d
+        if k == n and rows[i, 0] >= recent_from:
+            k = i
+    for i in range(k, n):
+        recent += rows[i, 1]
+    # the running means from a cumulative sum, each window from its first sample in range
+    csum = np.empty(n + 1)
+    csum[0] = 0.0
+    for i in range(n):
+        csum[i + 1] = csum[i] + rows[i, 1]
+    gust = -np.inf
+    j = 0
+    for i in range(n):
+        while rows[j, 0] < rows[i, 0] - gust_seconds:
+            j += 1
+        g = (csum[i + 1] - csum[j]) / (i + 1 - j)
+        if g > gust:
+            gust = g
+    recent = recent / (n - k) if k < n else np.nan  # nothing that recent: the mean stands
+    return mean, recent, np.sqrt(square / n), cos / n, sin / n, gust
 
 
 def _phase(crane_id: int) -> float:
