@@ -465,7 +465,7 @@ def decode_batch(datagrams: Sequence[bytes], key: bytes | None = None) -> list[M
         crcs = rec["crc"][rows].tolist()
         cranes = rec["crane_id"][rows].tolist()
         seqs = rec["sequence"][rows].tolist()
-        stamps = rec["stamp"][rows].tolist()
+        stamps = (rec["stamp"][rows] / 1e6).tolist()  # us to s, exactly as one by one
         row_masks = masks[rows].tolist()
         row_values = values[rows].tolist()
         for r, crc, cid, seq, stamp, mask, vals in zip(
@@ -478,5 +478,5 @@ def decode_batch(datagrams: Sequence[bytes], key: bytes | None = None) -> list[M
                 tag = hmac.new(key, data[: end + _CRC.size], hashlib.sha256).digest()  # type: ignore[arg-type]
                 if not hmac.compare_digest(tag, data[end + _CRC.size :]):
                     continue
-            out[idx[r]] = Sample(cid, seq, stamp / 1e6, dict(zip(names[mask], vals, strict=True)))
+            out[idx[r]] = Sample(cid, seq, stamp, dict(zip(names[mask], vals, strict=True)))
     return [decode(d, key) if m is None else m for d, m in zip(datagrams, out, strict=True)]

@@ -257,6 +257,7 @@ class CraneService:
         self.storm = StormJudge(crane, self.config.adhesion_factor)
         self.portal = PortalJudge(crane)
         self._due: dict[int, float] = {}
+        self._step: tuple[object, float, float] = (None, math.nan, math.nan)  # model, period, early
         self._scheduled = False
         self._last_batch = -math.inf
         self._batch: asyncio.TimerHandle | asyncio.Handle | None = None
@@ -463,7 +464,13 @@ class CraneService:
             return row
         if was_stale:
             self.store.add_event(EventRow(time.time(), msg.crane_id, "fresh", {}))
-        period = 1.0 / self.estimator.sample_rate
+        step = self._step
+        if step[0] is not self.estimator:  # the model's rate is a chain of properties
+            period = 1.0 / self.estimator.sample_rate
+            # half a sample early is still this tick's sample (the next is half a sample late)
+            early = min(0.5 / self.config.sample_rate, 0.5 * period)
+            step = self._step = (self.estimator, period, early)
+        _, period, early = step
         if session.clock_set_back(msg.timestamp, period):
             # the model state, the gust means and the advisor's wind run on sensor time: an
             # hour of readings stamped ahead would stay in a 3 s mean for an hour
@@ -476,8 +483,6 @@ class CraneService:
                     {"last_step": session.last_step, "sensor_time": msg.timestamp},
                 )
             )
-        # half a sample early is still this tick's sample (the next one is half a sample late)
-        early = min(0.5 / self.config.sample_rate, 0.5 * period)
         if session.step_due(msg.timestamp, period, early):
             self._due.setdefault(msg.crane_id, received)
             if not self._scheduled:
