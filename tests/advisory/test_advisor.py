@@ -175,3 +175,20 @@ def test_shipped_table_says_stop_at_paper_hazard(crane):
     assert a.stop_recommended and a.reasons[0].startswith("wind alarm")
     calm = advisor.advise_steady(5.0, 0.1, 0.0, hoisted(crane))
     assert not calm.stop_recommended and calm.max_trolley_torque > 0.0
+
+
+def test_the_minutes_statistics_are_the_closed_forms():
+    # 50 s of 5 m/s then 10 s of 15 m/s at 50 Hz, from a fixed direction: a sixth at 15 m/s
+    from cranesense.advisory.advisor import _statistics
+
+    t = np.arange(3000) / 50.0
+    v = np.where(t < 50.0, 5.0, 15.0)
+    rows = np.column_stack([t, v, np.full(t.size, math.cos(0.4)), np.full(t.size, math.sin(0.4))])
+    mean, recent, std, cos, sin, gust = _statistics(rows, 50.0, 3.0)
+    assert mean == pytest.approx(5.0 + 10.0 / 6.0, rel=1e-12)
+    assert recent == pytest.approx(15.0, rel=1e-12)  # the horizon holds the 15 m/s alone
+    assert std == pytest.approx(10.0 * math.sqrt(5.0 / 36.0), rel=1e-9)
+    assert math.atan2(sin, cos) == pytest.approx(0.4, abs=1e-12)
+    assert gust == pytest.approx(15.0, rel=1e-12)  # a 3 s window wholly in the strong wind
+    # nothing as recent as asked: no recent mean, and the advice falls back on the minute's
+    assert math.isnan(_statistics(rows, 100.0, 3.0)[1])
