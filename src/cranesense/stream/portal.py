@@ -24,7 +24,7 @@ here. SI units: m, m/s, rad, kg, N.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -90,7 +90,7 @@ class ClearedPortal(Mapping[str, Any]):
     def __getitem__(self, key: str) -> Any:
         return self._dict()[key]
 
-    def __iter__(self):
+    def __iter__(self) -> Iterator[str]:
         return iter(self._dict())
 
     def __len__(self) -> int:
