@@ -30,9 +30,13 @@ def canned(job: RetrainJob) -> RetrainResult:
 
 
 def scheduling(job: RetrainJob) -> RetrainResult:
-    """A trainer that reports the worker's scheduling policy and niceness as its iterations."""
+    """A trainer that reports the worker's scheduling policy and niceness as its iterations,
+    how many cores it may run on and the highest of them as its train and validation counts."""
     policy = os.sched_getscheduler(0) if hasattr(os, "sched_getscheduler") else -1
-    return RetrainResult(job.model, 0.5, 0.1, np.zeros(6), policy * 100 + os.nice(0), 0.0, 1, 1)
+    cores = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else {0}
+    return RetrainResult(
+        job.model, 0.5, 0.1, np.zeros(6), policy * 100 + os.nice(0), 0.0, len(cores), max(cores)
+    )
 
 
 def job(model, iterations=1):
@@ -88,7 +92,7 @@ def test_a_dead_worker_is_restarted_and_polling_never_waits(tiny_model):
     assert polls > 10  # the loop kept polling while the worker died and came back
 
 
-def test_the_worker_runs_only_on_time_the_service_leaves(tiny_model):
+def test_the_worker_runs_only_on_time_and_a_core_the_service_leaves(tiny_model):
     queue = RetrainQueue("process", scheduling)
     queue.start()
     queue.submit(1, job(tiny_model))
@@ -99,6 +103,10 @@ def test_the_worker_runs_only_on_time_the_service_leaves(tiny_model):
     assert niceness == min(19, os.nice(0) + 10)
     if hasattr(os, "SCHED_IDLE"):
         assert policy == os.SCHED_IDLE
+    if hasattr(os, "sched_getaffinity"):
+        ours = os.sched_getaffinity(0)
+        # one core, the last of ours (the others stay the service's)
+        assert (got[1].n_train, got[1].n_val) == (1, max(ours))
 
 
 def test_a_result_from_the_shared_worker_is_swapped_in(tiny_model):

@@ -20,6 +20,7 @@ counts for nothing. SI units: N, m, kg, s.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import copy
 import logging
 import math
@@ -287,6 +288,11 @@ def _low_priority_worker() -> None:
     Linux's SCHED_IDLE class (no privilege needed) runs the worker only when no normal task
     wants the core and gives the core back at once when one wakes; a niced task still takes
     its share and delays a waking service by a scheduler slice. Elsewhere: nice 10.
+
+    The worker is also kept to the last of its cores: free to move, it ran on whichever core
+    the service had just left between two batches, and the service came back to caches the
+    training had filled (its p99 up 29-39% while a retraining ran, against -10% to +19%
+    pinned, on two cores: docs/fusion.md).
     """
     try:
         os.nice(10)
@@ -297,6 +303,11 @@ def _low_priority_worker() -> None:
             os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
         except OSError:  # pragma: no cover - refused by a container's policy
             pass
+    if hasattr(os, "sched_setaffinity"):
+        cores = os.sched_getaffinity(0)
+        if len(cores) > 1:
+            with contextlib.suppress(OSError):
+                os.sched_setaffinity(0, {max(cores)})
     import torch
 
     torch.set_num_threads(1)
