@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import multiprocessing
 
-from cranesense.store.database import EventRow, SampleRow
+from cranesense.store.database import EventRow, SampleRow, VerdictRow
+from cranesense.store.process import StoreProcess
 from cranesense.stream import protocol as proto
 from cranesense.stream.workers import (
     CRANE_ID,
@@ -13,6 +14,7 @@ from cranesense.stream.workers import (
     _parse_metrics,
     default_workers,
     pick_worker,
+    read_message,
 )
 
 
@@ -33,11 +35,38 @@ def test_the_worker_store_hands_every_row_to_the_parent_before_returning():
     store = RemoteStore(send)
     rows = [SampleRow(1, k, k / 100, 0.0, {"wind_speed": 1.0}) for k in range(3)]
     store.add_samples(rows)
+    store.add_samples([SampleRow(2, 0, 0.0, 0.0, {}), SampleRow(1, 3, 0.03, 0.0, {})])
     store.add_event(EventRow(0.0, 1, "stale", {}))
     store.close()  # a kill now: what was sent is still in the pipe for the parent
-    assert receive.recv() == ("samples", rows)
-    assert receive.recv()[0] == "events"
-    assert store.committed["samples"] == 3
+    got = [read_message(receive.recv_bytes()) for _ in range(5)]
+    assert got[0] == ("cranes", [1])  # each crane once, before its first rows
+    assert got[1] == ("samples", rows)
+    assert all(isinstance(r, SampleRow) for r in got[1][1])
+    assert got[2] == ("cranes", [2])
+    assert [r.source for r in got[3][1]] == [2, 1]
+    assert got[4] == ("events", [EventRow(0.0, 1, "stale", {})])
+    assert store.committed["samples"] == 5
+
+
+def test_the_parent_forwards_a_workers_rows_to_the_writer_as_they_came(tmp_path):
+    receive, send = multiprocessing.Pipe(duplex=False)
+    worker = RemoteStore(send)
+    rows = [SampleRow(7, k, k / 100, 1.0, {"wind_speed": float(k)}) for k in range(4)]
+    worker.add_samples(rows)
+    worker.add_verdicts([VerdictRow(7, 0.04, "SAFE", (), 1, {"n_min": 0.5}, ())])
+    worker.close()
+    with StoreProcess(tmp_path / "db.sqlite", ["wind_speed"], ["n_min"]) as writer:
+        assert read_message(receive.recv_bytes()) == ("cranes", [7])
+        for _ in range(2):  # the bytes as they came, without unpickling them here
+            data = receive.recv_bytes()
+            writer.add_pickled(memoryview(data)[1:])
+        writer.flush()
+        assert writer.committed["samples"] == 4 and writer.committed["verdicts"] == 1
+        stored = writer.samples(7)
+        verdicts = writer.verdicts(7)
+    assert [r["sequence"] for r in stored] == [0, 1, 2, 3]
+    assert [r["wind_speed"] for r in stored] == [0.0, 1.0, 2.0, 3.0]
+    assert verdicts[0]["verdict"] == "SAFE"
 
 
 def test_metrics_are_read_per_series_without_creation_times():

@@ -126,12 +126,19 @@ class StoreProcess:
     def add_event(self, row: EventRow) -> None:
         self._send(("events", [tuple(row)]))
 
+    def add_pickled(self, data: bytes | memoryview) -> None:
+        """Send rows another process pickled: ``("samples" | "verdicts" | "events", rows)``,
+        the rows as plain tuples (a service worker's, forwarded without unpickling)."""
+        self._send_bytes(data)
+
     def _send(self, item: tuple) -> None:
+        self._send_bytes(pickle.dumps(item, pickle.HIGHEST_PROTOCOL))
+
+    def _send_bytes(self, data: bytes | memoryview) -> None:
         if self._error is not None:
             raise StoreError(self._error)
         if self._closed:
             raise StoreError(f"{self.path}: the store is closed")
-        data = pickle.dumps(item, pickle.HIGHEST_PROTOCOL)
         try:
             with self._send_lock:
                 self._conn.send_bytes(data)

@@ -36,6 +36,7 @@ import contextlib
 import math
 import multiprocessing
 import os
+import pickle
 import shutil
 import signal
 import socket
@@ -48,12 +49,17 @@ from dataclasses import dataclass, field, replace
 from multiprocessing.connection import Connection
 from typing import Any
 
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - not on Windows
+    fcntl = None  # type: ignore[assignment]
+
 import aiohttp
 from aiohttp import web
 from prometheus_client.parser import text_string_to_metric_families
 
 from cranesense.safety import Verdict
-from cranesense.store.database import EventRow, VerdictRow
+from cranesense.store.database import EventRow, SampleRow, VerdictRow
 from cranesense.stream import protocol as proto
 from cranesense.stream.service import DRAIN, FORWARD_STAMP, CraneService, ServiceConfig
 from cranesense.stream.sockets import ANCILLARY_SIZE, arrival_time, bind_udp, stamp_arrivals
@@ -61,8 +67,11 @@ from cranesense.stream.sockets import dumps as _dumps
 
 CRANE_ID = slice(8, 12)
 """Where a datagram's crane id lies (``<u4`` after magic, version, type and flags)."""
-POLL = 0.05
-"""How often the parent refreshes its view of the workers' cranes [s]."""
+POLL = 0.1
+"""How often the parent refreshes its view of the workers' cranes while it is read (the live
+page's rate) [s]; once a second otherwise, when only a worker's death would show it."""
+WATCHED = 2.0
+"""A view read within this long is being watched [s]."""
 COUNTER_SUFFIXES = ("_total", "_bucket", "_sum", "_count")
 
 
@@ -78,8 +87,59 @@ def default_workers(cores: int | None = None) -> int:
     return max(1, n - 1 if n > 2 else n)
 
 
+_TABLES = {"samples": b"s", "verdicts": b"v", "events": b"e"}
+_CRANES, _READY = b"c", b"r"
+_FORWARDED = frozenset(_TABLES.values())
+
+
+PIPE_BUFFER = 8 << 20
+"""Asked-for size of a worker's pipe to the parent [bytes] (1 MiB, Linux's most without
+privilege, if refused): the worker writes a batch's rows and goes on while the parent, busy
+with the port or waiting for its interpreter lock, reads them a few milliseconds later. The
+64 KiB a pipe holds by default filled with each batch of 40 fused cranes and held the worker
+in ``write`` for a fifth of its time."""
+
+
+def _grow_pipe(conn: Connection) -> None:
+    if fcntl is None or not hasattr(fcntl, "F_SETPIPE_SZ"):
+        return
+    for size in (PIPE_BUFFER, 1 << 20):
+        try:
+            fcntl.fcntl(conn.fileno(), fcntl.F_SETPIPE_SZ, size)
+            return
+        except OSError:
+            continue
+
+
+def _message(kind: bytes, payload: Any) -> bytes:
+    """One message on a worker's pipe: a kind byte, then the pickled payload.
+
+    A table's payload is ``(table, rows as plain tuples)``, the very bytes
+    :meth:`~cranesense.store.process.StoreProcess.add_pickled` takes, so the parent hands
+    them to its writer without unpickling them.
+    """
+    return kind + pickle.dumps(payload, pickle.HIGHEST_PROTOCOL)
+
+
+def read_message(data: bytes) -> tuple[str, Any]:
+    """``(kind, payload)`` of a worker's message: a table name with its rows as store rows,
+    ``"cranes"`` with new crane ids, or ``"ready"`` with the worker's port."""
+    kind, payload = data[:1], pickle.loads(memoryview(data)[1:])
+    if kind == _CRANES:
+        return "cranes", payload
+    if kind == _READY:
+        return "ready", payload
+    table, rows = payload
+    row = {"samples": SampleRow, "verdicts": VerdictRow, "events": EventRow}[table]
+    return table, [row._make(r) for r in rows]
+
+
 class RemoteStore:
     """A worker's store: every row goes to the parent, which alone writes the database.
+
+    Rows go pickled as plain tuples (a named tuple pickles through a Python call per row),
+    and each crane's id once, with its first samples: the parent knows every worker's cranes
+    without asking.
 
     Parameters
     ----------
@@ -90,21 +150,32 @@ class RemoteStore:
     def __init__(self, conn: Connection) -> None:
         self._conn = conn
         self._handed = {"samples": 0, "verdicts": 0, "events": 0}
+        self._cranes: set[int] = set()
         self.path = "parent"
 
-    def _send(self, table: str, rows: list[Any]) -> None:
+    def _send(self, table: str, rows: list[tuple]) -> None:
         # a blocking send: if the parent falls behind, the worker waits rather than losing rows
-        self._conn.send((table, rows))
+        self._conn.send_bytes(_message(_TABLES[table], (table, rows)))
         self._handed[table] += len(rows)
 
     def add_samples(self, rows) -> None:
-        self._send("samples", list(rows))
+        rows = list(map(tuple, rows))
+        new = {r[0] for r in rows}
+        new -= self._cranes
+        if new:  # before its rows: the parent knows the crane when they are committed
+            self._conn.send_bytes(_message(_CRANES, sorted(new)))
+            self._cranes |= new
+        self._send("samples", rows)
 
     def add_verdicts(self, rows) -> None:
-        self._send("verdicts", list(rows))
+        self._send("verdicts", list(map(tuple, rows)))
 
     def add_event(self, row: EventRow) -> None:
-        self._send("events", [row])
+        self._send("events", [tuple(row)])
+
+    def ready(self, port: int) -> None:
+        """Tell the parent the worker listens on ``port``."""
+        self._conn.send_bytes(_message(_READY, port))
 
     @property
     def committed(self) -> dict[str, int]:
@@ -158,7 +229,7 @@ def _worker_main(
         await service.start()
         gc.collect()
         gc.freeze()
-        conn.send(("ready", service.listen_address[1]))
+        store.ready(service.listen_address[1])
         done = asyncio.Event()
         loop = asyncio.get_running_loop()
         loop.add_signal_handler(signal.SIGTERM, done.set)
@@ -240,6 +311,7 @@ class WorkerPool:
         self._http: web.AppRunner | None = None
         self._client: dict[int, aiohttp.ClientSession] = {}
         self._poll: asyncio.Task | None = None
+        self._watched = -math.inf  # when the view was last read
         self._stopping = False
         self._serving = False
         self._started = 0.0
@@ -333,6 +405,7 @@ class WorkerPool:
 
     def _spawn(self, w: _Worker) -> None:
         receive, send = self._ctx.Pipe(duplex=False)
+        _grow_pipe(send)
         path = os.path.join(self._dir, f"worker-{w.index}.http")
         with contextlib.suppress(FileNotFoundError):
             os.unlink(path)
@@ -364,9 +437,16 @@ class WorkerPool:
         """Commit a worker's rows as they come (a thread per worker: a pickled batch can be
         larger than the pipe holds, and ``recv`` would block the event loop)."""
         store = self.store
+        # a writer in its own process takes the worker's bytes as they are
+        forward = getattr(store, "add_pickled", None)
         try:
             while True:
-                table, rows = conn.recv()
+                data = conn.recv_bytes()
+                kind = data[:1]
+                if forward is not None and kind in _FORWARDED:
+                    forward(memoryview(data)[1:])
+                    continue
+                table, rows = read_message(data)
                 if table == "samples":
                     store.add_samples(rows)
                 elif table == "verdicts":
@@ -374,6 +454,8 @@ class WorkerPool:
                 elif table == "events":
                     for row in rows:
                         store.add_event(row)
+                elif table == "cranes":
+                    self._loop.call_soon_threadsafe(w.cranes.update, rows)
                 elif table == "ready":
                     self._loop.call_soon_threadsafe(self._ready, w, rows)
         except (EOFError, OSError):
@@ -502,17 +584,23 @@ class WorkerPool:
             w.health = body
 
     async def _poll_workers(self) -> None:
+        # each refresh costs a worker a JSON document of all its cranes: only as often as
+        # someone looks (the crane ids themselves come with the rows)
         k = 0
+        every_second = round(1.0 / POLL)
         while True:
             await asyncio.sleep(POLL)
             k += 1
-            jobs = [self._refresh(w) for w in self.workers]
-            if k % 20 == 0:  # counters once a second, so a dead worker's are kept
+            second = k % every_second == 0
+            watched = time.monotonic() - self._watched < WATCHED
+            jobs = [self._refresh(w) for w in self.workers] if watched or second else []
+            if second:  # counters once a second, so a dead worker's are kept
                 jobs += [self._refresh(w, "/metrics") for w in self.workers]
             await asyncio.gather(*jobs)
 
     def snapshot(self) -> dict:
         """Every crane's latest verdict and measured channels, over all workers."""
+        self._watched = time.monotonic()
         cards = [c for w in self.workers for c in w.cards.values()]
         cards.sort(key=lambda c: c["crane_id"])
         return {"time": time.time(), "limits": self.limits, "cranes": cards}
