@@ -24,6 +24,13 @@ def pool(tmp_path):
         yield running
 
 
+@pytest.fixture(params=["kernel", "dispatcher"])
+def steered_pool(tmp_path, request):
+    args = ("--workers", "2", "--steering", request.param)
+    with running_service(tmp_path, *args, timeout=120) as running:
+        yield request.param, running
+
+
 def cranes(base: str) -> dict[int, dict]:
     return {c["crane_id"]: c for c in json.loads(get(base + "/cranes"))}
 
@@ -128,12 +135,15 @@ def test_kill_minus_9_of_a_worker_under_load_unknown_restarted_nothing_committed
         assert any("worker 0 stopped" in str(v["reasons"]) for v in reasons)
 
 
-def test_a_held_up_dispatcher_does_not_make_its_workers_cranes_look_silent(pool):
-    # the parent stopped for three stale bounds while both cranes send on: their datagrams wait
-    # in the parent's socket, which the workers see, so neither is reported stale (and loses
-    # its model state) and found fresh again; each goes stale once, after its last sample, and
-    # the verdicts of what waited are as late as they were
-    proc, udp, base, db = pool
+def test_a_held_up_parent_does_not_make_its_workers_cranes_look_silent(steered_pool):
+    # the parent stopped for three stale bounds while both cranes send on. With a dispatcher
+    # their datagrams wait in the parent's socket, which the workers see, so neither is
+    # reported stale (and loses its model state) and found fresh again, and the verdicts of
+    # what waited are as late as they were; steered by the kernel, the workers read their
+    # shares of the port and are not held up at all. Each crane goes stale once, after its
+    # last sample.
+    steering, (proc, udp, base, db) = steered_pool
+    assert json.loads(get(base + "/health"))["steering"] == steering  # not fallen back
     with emulating(udp, "plant", "--cranes", "2", "--duration", "60") as load:
         until(
             lambda: all(
@@ -150,9 +160,12 @@ def test_a_held_up_dispatcher_does_not_make_its_workers_cranes_look_silent(pool)
         held = committed(base)
         until(lambda: committed(base) > held + 100, 30, "the cranes judged again")
         load.kill()
-    # what waited in the parent's socket is timed from its arrival there, not the forwarding
     waited = [w["latency"]["max"] for w in json.loads(get(base + "/health"))["workers"]]
-    assert max(waited) >= 2 * STALE
+    if steering == "dispatcher":
+        # what waited in the parent's socket is timed from its arrival there
+        assert max(waited) >= 2 * STALE
+    else:
+        assert max(waited) < 2 * STALE
     until(
         lambda: all(cranes(base)[c]["verdict"] == "UNKNOWN" for c in (1, 2)),
         30,

@@ -4,10 +4,15 @@ the worker's store, the sum of the workers' metrics."""
 from __future__ import annotations
 
 import multiprocessing
+import socket
+import time
+
+import pytest
 
 from cranesense.store.database import EventRow, SampleRow, VerdictRow
 from cranesense.store.process import StoreProcess
 from cranesense.stream import protocol as proto
+from cranesense.stream.sockets import bind_steered
 from cranesense.stream.workers import (
     CRANE_ID,
     RemoteStore,
@@ -28,6 +33,39 @@ def test_a_crane_always_goes_to_the_same_worker_read_from_the_header():
     assert cid == 70_001
     assert {pick_worker(cid, 3) for _ in range(5)} == {70_001 % 3}
     assert sorted({pick_worker(c, 2) for c in range(1, 5)}) == [0, 1]
+
+
+def test_the_kernel_steers_each_crane_to_the_share_of_its_id_from_any_sender():
+    shares = bind_steered(("127.0.0.1", 0), 1 << 20, 3, CRANE_ID.start)
+    if shares is None:
+        pytest.skip("no SO_REUSEPORT programs on this system")
+    port = shares[0].getsockname()[1]
+    ids = [1, 2, 3, 4, 5, 300, 70_001, 2**31 + 5, 2**32 - 1]
+    senders = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2)]
+    try:
+        for k, cid in enumerate(ids):  # from two sender sockets: the port does not matter
+            data = proto.encode_sample(proto.Sample(cid, 1, 1.0, {"wind_speed": 3.0}))
+            senders[k % 2].sendto(data, ("127.0.0.1", port))
+        senders[0].sendto(b"short", ("127.0.0.1", port))  # no id in it: the first share
+        got: list[list] = [[] for _ in shares]
+        deadline = time.monotonic() + 5
+        while sum(map(len, got)) < len(ids) + 1 and time.monotonic() < deadline:
+            for share, seen in zip(shares, got, strict=True):
+                try:
+                    data = share.recv(2048)
+                except BlockingIOError:
+                    continue
+                seen.append(int.from_bytes(data[CRANE_ID], "little") if len(data) > 8 else data)
+        assert got == [
+            [c for c in ids if c % 3 == 0] + [b"short"],
+            [c for c in ids if c % 3 == 1],
+            [c for c in ids if c % 3 == 2],
+        ]
+        with pytest.raises(OSError):  # a second service on the port is refused, not joined
+            bind_steered(("127.0.0.1", port), 1 << 20, 2, CRANE_ID.start)
+    finally:
+        for s in (*shares, *senders):
+            s.close()
 
 
 def test_the_worker_store_hands_every_row_to_the_parent_before_returning():

@@ -27,7 +27,7 @@ from cranesense.store.database import StoreError
 from cranesense.store.process import StoreProcess
 from cranesense.stream import protocol as proto
 from cranesense.stream.service import VERDICT_COLUMNS, CraneService, ServiceConfig
-from cranesense.stream.workers import WorkerPool, default_workers
+from cranesense.stream.workers import STEERING, WorkerPool, default_workers
 from cranesense.web import live
 
 PHYSICS_MODEL = "gaps"
@@ -255,6 +255,16 @@ def serve(
             "leaving one for the store above two cores; 1 runs everything in this process.",
         ),
     ] = 1,
+    steering: Annotated[
+        str,
+        typer.Option(
+            "--steering",
+            metavar="kernel|dispatcher",
+            help="With --workers: how a crane's datagrams reach its worker. kernel: each "
+            "worker reads its share of the port, picked by crane id (Linux; the dispatcher "
+            "elsewhere); dispatcher: this process reads the port and forwards.",
+        ),
+    ] = "kernel",
 ) -> None:
     """Receive sensor datagrams, judge every crane, publish and store the verdicts."""
     if not 0.0 < adhesion_factor <= 1.0:
@@ -313,6 +323,8 @@ def serve(
         fail(f"--rate {rate} and --stale-periods {stale_periods} must be positive")
     if workers < 0:
         fail(f"--workers {workers}: must be 0 (one per core) or more")
+    if steering not in STEERING:
+        fail(f"--steering {steering}: must be one of {', '.join(STEERING)}")
     n_workers = workers or default_workers()
     if n_workers > 1 and sinks:
         if workers:
@@ -341,7 +353,9 @@ def serve(
         if n_workers > 1:
             build = functools.partial(_build_worker, model, crane, rate, fusion, history, advice)
             asyncio.run(
-                _run_workers(build, n_workers, estimator.version, spec, store, config, tokens)
+                _run_workers(
+                    build, n_workers, estimator.version, spec, store, config, tokens, steering
+                )
             )
         else:
             asyncio.run(_run(estimator, spec, store, config, advisor, sinks, tokens))
@@ -372,10 +386,12 @@ async def _run_workers(
     store: StoreProcess,
     config: ServiceConfig,
     tokens: frozenset[bytes] | None,
+    steering: str = "kernel",
 ) -> None:
     """``serve`` over ``n_workers`` worker processes (:mod:`cranesense.stream.workers`)."""
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s: %(message)s")
-    pool = WorkerPool(build, store, config, n_workers, version, crane.safety.model_dump())
+    limits = crane.safety.model_dump()
+    pool = WorkerPool(build, store, config, n_workers, version, limits, steering)
     if tokens is not None:
         from cranesense.interfaces.http_auth import protect
 
@@ -406,7 +422,7 @@ async def _run_workers(
     )
     out.print(
         f"cranesense serve: UDP on {host}:{port}{web}, model version {version}, "
-        f"{n_workers} workers; Ctrl-C stops",
+        f"{n_workers} workers ({pool.steering}); Ctrl-C stops",
         markup=False,
     )
     await done.wait()

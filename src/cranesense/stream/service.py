@@ -234,6 +234,10 @@ class CraneService:
         A worker's view of the dispatcher's socket (set by :mod:`cranesense.stream.workers`),
         only peeked at: datagrams waiting there mean the service is behind, not its cranes
         silent. None in one process.
+    port_socket
+        A UDP socket already bound to take the datagrams from, instead of binding
+        ``config.listen`` at start (a worker's share of the port, set by
+        :mod:`cranesense.stream.workers`); None in one process.
     """
 
     def __init__(
@@ -267,6 +271,7 @@ class CraneService:
         self._stamped = False
         self._read_until = -math.inf  # the newest arrival read from the socket
         self.upstream: socket.socket | None = None
+        self.port_socket: socket.socket | None = None
         self._out: asyncio.DatagramTransport | None = None
         self._http: web.AppRunner | None = None
         self._watch: asyncio.Task | None = None
@@ -287,7 +292,10 @@ class CraneService:
         if self.fusing:
             # the shared retraining worker spawns now, not on the verdict path at a drift
             self.estimator.start()
-        sock = self._sock = bind_udp(self.config.listen, self.config.receive_buffer)
+        sock = self.port_socket
+        if sock is None:
+            sock = bind_udp(self.config.listen, self.config.receive_buffer)
+        self._sock = sock
         self._stamped = stamp_arrivals(sock)
         self.listen_address = sock.getsockname()[:2]
         loop.add_reader(sock.fileno(), self._drain)

@@ -1,9 +1,11 @@
 """The service's sockets and JSON: one UDP bind for the service and the worker pool's
-dispatcher, and the HTTP API's JSON writer (non-finite numbers as ``null``)."""
+dispatcher, the port split over workers by crane id in the kernel, and the HTTP API's JSON
+writer (non-finite numbers as ``null``)."""
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import json
 import math
 import socket
@@ -39,6 +41,68 @@ def bind_udp(address: tuple[str, int], receive_buffer: int) -> socket.socket:
         raise
     grow_receive_buffer(sock, receive_buffer)
     return sock
+
+
+SO_ATTACH_REUSEPORT_CBPF: int | None = getattr(
+    socket, "SO_ATTACH_REUSEPORT_CBPF", 51 if sys.platform == "linux" else None
+)
+"""Linux's option (4.5 and later) for a classic BPF program that picks the socket of a
+``SO_REUSEPORT`` group for each datagram (the generic value: Python does not name it)."""
+_BPF = struct.Struct("HBBI")  # struct sock_filter: code, jt, jf, k
+
+
+def crane_id_program(n: int, offset: int = 8) -> bytes:
+    """Classic BPF: the little-endian ``<u4`` at ``offset`` of the UDP payload, modulo ``n``.
+
+    The program returns a socket's index in its ``SO_REUSEPORT`` group (the order the sockets
+    were bound in); a datagram too short to hold the id returns 0. The kernel runs it with
+    the payload at offset 0.
+    """
+    ld_b, st, ldx_m = 0x30, 0x02, 0x61  # BPF_LD|B|ABS, BPF_ST, BPF_LDX|MEM
+    lsh, or_x, mod, ret_a = 0x64, 0x4C, 0x94, 0x16  # BPF_ALU|LSH|K, |OR|X, |MOD|K; RET|A
+    code = [(ld_b, offset), (st, 0)]
+    for byte in (1, 2, 3):  # A |= payload[offset + byte] << 8 * byte, through M[0]
+        code += [(ld_b, offset + byte), (lsh, 8 * byte), (ldx_m, 0), (or_x, 0), (st, 0)]
+    code += [(mod, n), (ret_a, 0)]
+    return b"".join(_BPF.pack(c, 0, 0, k) for c, k in code)
+
+
+def bind_steered(
+    address: tuple[str, int], receive_buffer: int, n: int, offset: int = 8
+) -> list[socket.socket] | None:
+    """``n`` UDP sockets on one port, each datagram going to socket ``crane id % n``.
+
+    The kernel picks the socket (``SO_REUSEPORT`` with :func:`crane_id_program`), so a crane
+    always lands on the same one whichever address and port it sends from, and nothing is
+    read twice. None where the system cannot (not Linux, or before 4.5); OSError if the port
+    is taken, as :func:`bind_udp` (a port already shared is refused too: another group on it
+    would split the cranes with us).
+    """
+    if SO_ATTACH_REUSEPORT_CBPF is None or not hasattr(socket, "SO_REUSEPORT"):
+        return None
+    bind_udp(address, 0).close()  # taken (by anyone, with or without SO_REUSEPORT): OSError
+    host, port = address
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    socks: list[socket.socket] = []
+    try:
+        for _ in range(n):
+            sock = socket.socket(family, socket.SOCK_DGRAM)
+            socks.append(sock)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+            sock.setblocking(False)
+            sock.bind((host, socks[0].getsockname()[1] if len(socks) > 1 else port))
+            grow_receive_buffer(sock, receive_buffer)
+        program = crane_id_program(n, offset)
+        buf = ctypes.create_string_buffer(program)
+        fprog = struct.pack("HL", len(program) // _BPF.size, ctypes.addressof(buf))
+        socks[0].setsockopt(socket.SOL_SOCKET, SO_ATTACH_REUSEPORT_CBPF, fprog)
+    except OSError:
+        for sock in socks:
+            sock.close()
+        if len(socks) == n:  # bound, but the program was refused: the dispatcher instead
+            return None
+        raise
+    return socks
 
 
 def stamp_arrivals(sock: socket.socket) -> bool:

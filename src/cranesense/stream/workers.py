@@ -1,27 +1,31 @@
-"""The service on every core: a dispatcher by crane id, worker processes, one store.
+"""The service on every core: cranes steered to worker processes by id, one store.
 
 The parent process owns the UDP port, the database (its single writer), the HTTP API, the live
-page and ``/metrics``. It reads each datagram's crane id from the fixed header (offset 8, no
-checks: the worker checks CRC, HMAC and sequence) and forwards the datagram unchanged to worker
-``crane_id % N`` over loopback UDP, so a crane always lands on the same worker, and on the same
-one again after a restart. Before the datagram goes the kernel's stamp of its arrival at the
-port: the worker times its latency and its crane's silence from then, not from the forwarding,
-and takes datagrams from the dispatcher's address alone. Each worker is a full
-:class:`~cranesense.stream.service.CraneService` on its own loopback port; its store is a
+page and ``/metrics``. Each crane's datagrams go to worker ``crane_id % N`` (the id read from
+the fixed header at offset 8, no checks: the worker checks CRC, HMAC and sequence), so a crane
+always lands on the same worker, and on the same one again after a restart. Two ways
+(``steering``):
+
+* ``"kernel"`` (Linux, the default): the parent binds N sockets to the port with
+  ``SO_REUSEPORT`` and a classic BPF program that picks socket ``crane_id % N`` for each
+  datagram (:func:`~cranesense.stream.sockets.bind_steered`); worker i reads share i itself.
+  The kernel's own hash of the sender's address and port would put cranes behind one gateway
+  socket on one worker and split a few cranes unevenly; the program reads the crane id
+  instead. The parent holds every share for the whole run and reads none: while a worker
+  restarts its cranes' datagrams wait in its share, and no crane moves to another worker.
+* ``"dispatcher"`` (elsewhere, or asked for): the parent reads the port and forwards each
+  datagram unchanged to its worker over loopback UDP, behind the kernel's stamp of its arrival
+  at the port, so the worker times its latency and its crane's silence from then; a worker takes
+  datagrams from the dispatcher's address alone. Each worker also holds the port's socket, only
+  to peek at it: when the parent is held up (a long HTTP request, a stopped process) the backlog
+  builds there, and a worker that counted its cranes' silence to the present would find them
+  all stale and start them over as the backlog arrives. Forwarding costs the parent one
+  ``recv`` and one ``sendto`` per datagram (docs/fusion.md has the figures).
+
+Each worker is a full :class:`~cranesense.stream.service.CraneService`; its store is a
 :class:`RemoteStore` that hands every accepted sample, verdict and event to the parent through a
-pipe, and its HTTP API listens on a UNIX socket in a private folder (mode 0700) that only the
-parent reads.
-
-A dispatcher rather than ``SO_REUSEPORT``: the kernel hashes a sender's address and port, so a
-plant whose cranes share one gateway socket would all land on one worker, the hash spreads a few
-cranes unevenly, and a worker that dies has its cranes rehashed onto the others (and back when it
-returns), so one crane's sessions would live in two processes. Forwarding costs the parent one
-``recv`` and one ``sendto`` per datagram (see docs/fusion.md for the figures).
-
-Each worker also holds the port's socket, only to peek at it: when the parent is held up (a long
-HTTP request, a stopped process) the backlog builds there, not in the workers' sockets, and a
-worker that counted its cranes' silence to the present would find them all stale and start them
-over as the backlog arrives.
+pipe (the parent forwards the bytes to its writer), and its HTTP API listens on a UNIX socket in
+a private folder (mode 0700) that only the parent reads.
 
 A worker that dies (even ``kill -9``) is seen at once through its process sentinel: its cranes
 are shown UNKNOWN (and an UNKNOWN verdict is stored for each) until the restarted worker judges
@@ -33,6 +37,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import logging
 import math
 import multiprocessing
 import os
@@ -62,9 +67,17 @@ from cranesense.safety import Verdict
 from cranesense.store.database import EventRow, SampleRow, VerdictRow
 from cranesense.stream import protocol as proto
 from cranesense.stream.service import DRAIN, FORWARD_STAMP, CraneService, ServiceConfig
-from cranesense.stream.sockets import ANCILLARY_SIZE, arrival_time, bind_udp, stamp_arrivals
+from cranesense.stream.sockets import (
+    ANCILLARY_SIZE,
+    arrival_time,
+    bind_steered,
+    bind_udp,
+    stamp_arrivals,
+)
 from cranesense.stream.sockets import dumps as _dumps
 
+STEERING = ("kernel", "dispatcher")
+"""How a crane's datagrams reach its worker (see :class:`WorkerPool`)."""
 CRANE_ID = slice(8, 12)
 """Where a datagram's crane id lies (``<u4`` after magic, version, type and flags)."""
 POLL = 0.1
@@ -72,6 +85,7 @@ POLL = 0.1
 page's rate) [s]; once a second otherwise, when only a worker's death would show it."""
 WATCHED = 2.0
 """A view read within this long is being watched [s]."""
+log = logging.getLogger(__name__)
 COUNTER_SUFFIXES = ("_total", "_bucket", "_sum", "_count")
 
 
@@ -200,11 +214,14 @@ def _worker_main(
     http_path: str,
     conn: Connection,
     upstream: socket.socket | None = None,
+    port_socket: socket.socket | None = None,
 ) -> None:
     """A worker process: one :class:`CraneService` until SIGTERM or its parent is gone.
 
     ``upstream`` is the dispatcher's socket, only ever peeked at: while datagrams wait there
     the worker is behind, not its cranes silent (see ``CraneService._watch_stale``).
+    ``port_socket`` is the worker's own share of the port when the kernel steers the
+    cranes (then there is no dispatcher and no ``upstream``).
     """
     import gc
 
@@ -218,6 +235,7 @@ def _worker_main(
     async def run() -> None:
         service = CraneService(estimator, crane, store, wconfig, advisor=advisor)
         service.upstream = upstream
+        service.port_socket = port_socket
 
         def routes(app: web.Application) -> None:
             async def snapshot(request: web.Request) -> web.Response:
@@ -282,6 +300,10 @@ class WorkerPool:
         The model's version, for the parent's events.
     limits
         The crane's safety limits, for the live page.
+    steering
+        ``"kernel"``: each worker holds a socket of the port and the kernel picks it by crane
+        id (:func:`~cranesense.stream.sockets.bind_steered`), the dispatcher where the system
+        cannot; ``"dispatcher"``: this process reads the port and forwards each datagram.
     """
 
     def __init__(
@@ -292,9 +314,13 @@ class WorkerPool:
         workers: int,
         model_version: int = 0,
         limits: dict | None = None,
+        steering: str = "kernel",
     ) -> None:
         if workers < 1:
             raise ValueError(f"workers must be at least 1, got {workers}")
+        if steering not in STEERING:
+            raise ValueError(f"steering must be one of {', '.join(STEERING)}, got {steering!r}")
+        self.steering = steering
         self.build = build
         self.store = store
         self.config = config
@@ -307,6 +333,7 @@ class WorkerPool:
         self._dir = ""
         self._sock: socket.socket | None = None
         self._out: socket.socket | None = None
+        self._steered: list[socket.socket] | None = None
         self._stamped = False
         self._http: web.AppRunner | None = None
         self._client: dict[int, aiohttp.ClientSession] = {}
@@ -327,15 +354,26 @@ class WorkerPool:
         self._loop = asyncio.get_running_loop()
         self._started = time.monotonic()
         self._dir = tempfile.mkdtemp(prefix="cranesense-workers-")  # mode 0700
-        sock = self._sock = bind_udp(self.config.listen, self.config.receive_buffer)
-        self.listen_address = sock.getsockname()[:2]
-        self._stamped = stamp_arrivals(sock)
-        out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        out.setblocking(False)
-        with contextlib.suppress(OSError):
-            out.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, self.config.receive_buffer)
-        out.bind(("127.0.0.1", 0))  # the workers take datagrams from this address alone
-        self._out = out
+        listen, buffer = self.config.listen, self.config.receive_buffer
+        if self.steering == "kernel":
+            self._steered = bind_steered(listen, buffer, len(self.workers), CRANE_ID.start)
+            if self._steered is None:
+                log.warning("the kernel cannot steer cranes to workers here: a dispatcher does")
+                self.steering = "dispatcher"
+        if self._steered is not None:
+            # this process holds every share of the port for the whole run: a worker's
+            # datagrams wait in its share while it restarts, and no crane moves to another
+            self.listen_address = self._steered[0].getsockname()[:2]
+        else:
+            sock = self._sock = bind_udp(listen, buffer)
+            self.listen_address = sock.getsockname()[:2]
+            self._stamped = stamp_arrivals(sock)
+            out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            out.setblocking(False)
+            with contextlib.suppress(OSError):
+                out.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, buffer)
+            out.bind(("127.0.0.1", 0))  # the workers take datagrams from this address alone
+            self._out = out
         for w in self.workers:
             self._spawn(w)
         waits = [asyncio.ensure_future(w.ready.wait()) for w in self.workers]
@@ -352,7 +390,8 @@ class WorkerPool:
         finally:
             for t in waits:
                 t.cancel()
-        self._loop.add_reader(sock.fileno(), self._drain)
+        if self._sock is not None:
+            self._loop.add_reader(self._sock.fileno(), self._drain)
         if self.config.http is not None:
             self._http = web.AppRunner(self._app(), access_log=None, shutdown_timeout=2.0)
             await self._http.setup()
@@ -399,6 +438,8 @@ class WorkerPool:
             await self._http.cleanup()
         if self._out is not None:
             self._out.close()
+        for share in self._steered or ():
+            share.close()
         shutil.rmtree(self._dir, ignore_errors=True)
         self.store.add_event(EventRow(time.time(), None, "stop", {}))
         await asyncio.to_thread(self.store.flush)
@@ -413,9 +454,18 @@ class WorkerPool:
         w.port = None
         w.process = self._ctx.Process(
             target=_worker_main,
-            # the port's socket goes along (its descriptor passed at the spawn) for the
-            # worker to see the dispatcher's backlog; only this process reads from it
-            args=(w.index, self.build, self._worker_config(), path, send, self._sock),
+            # the port's socket goes along (its descriptor passed at the spawn): the
+            # dispatcher's, for the worker to see its backlog (only this process reads from
+            # it), or the worker's own share of the port, which the worker reads
+            args=(
+                w.index,
+                self.build,
+                self._worker_config(),
+                path,
+                send,
+                self._sock,
+                None if self._steered is None else self._steered[w.index],
+            ),
             name=f"cranesense-worker-{w.index}",
             # not daemonic: a fused worker starts its own retraining process, which a daemon
             # may not; a worker whose parent is gone exits by itself (see _worker_main)
@@ -653,6 +703,7 @@ class WorkerPool:
         return web.json_response(
             {
                 "status": "ok" if all(w.alive for w in self.workers) else "degraded",
+                "steering": self.steering,
                 "uptime": time.monotonic() - self._started,
                 "sessions": sum(len(w.cards) for w in self.workers),
                 "model_version": self.model_version,
