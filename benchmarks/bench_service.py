@@ -8,7 +8,7 @@
    must stay up, store every valid sample and count every rejection by reason.
 
 Run: ``python benchmarks/bench_service.py --model MODEL_DIR|gaps [--cranes 50] [--seconds 60]
-[--fusion] [--workers N] [--plant] [--ramp 60,70,...] [--fuzz N]`` (``--ramp ''`` and
+[--fusion] [--workers N [--steering kernel|dispatcher]] [--plant] [--ramp 60,70,...] [--fuzz N]`` (``--ramp ''`` and
 ``--fuzz 0`` skip those parts; ``--fusion --plant`` is the fused fleet of issue 15).
 """
 
@@ -346,10 +346,15 @@ def main() -> None:
     ap.add_argument("--fusion", action="store_true", help="serve --fusion (the fusion loop)")
     ap.add_argument("--workers", type=int, default=1, help="serve --workers N")
     ap.add_argument(
+        "--steering", default="kernel", help="serve --steering kernel|dispatcher (with --workers)"
+    )
+    ap.add_argument(
         "--plant", action="store_true", help="emulate the fusion plant, not paper-hazard"
     )
     args = ap.parse_args()
     extra = ["--workers", str(args.workers), *(["--fusion"] if args.fusion else [])]
+    if args.workers != 1:
+        extra += ["--steering", args.steering]
     channels = plant_channels(load_scenario("paper-hazard"))
     print(f"machine: {os.cpu_count()} cores; model {args.model}; serve {' '.join(extra)}")
     print(f"raw asyncio UDP receive ceiling: {asyncio.run(raw_ceiling()):,.0f} datagrams/s")
