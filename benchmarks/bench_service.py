@@ -8,8 +8,9 @@
    must stay up, store every valid sample and count every rejection by reason.
 
 Run: ``python benchmarks/bench_service.py --model MODEL_DIR|gaps [--cranes 50] [--seconds 60]
-[--fusion] [--workers N [--steering kernel|dispatcher]] [--plant] [--ramp 60,70,...] [--fuzz N]`` (``--ramp ''`` and
-``--fuzz 0`` skip those parts; ``--fusion --plant`` is the fused fleet of issue 15).
+[--fusion] [--workers N [--steering kernel|dispatcher]] [--plant] [--ramp 60,70,...]
+[--fuzz N]`` (``--ramp ''`` and ``--fuzz 0`` skip those parts; ``--fusion --plant`` is the fused
+fleet of issue 15).
 """
 
 from __future__ import annotations
