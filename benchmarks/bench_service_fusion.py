@@ -178,6 +178,7 @@ async def settlement(
         return 1e3 * float(np.quantile(lat[sel], 0.99)) if sel.any() else None
 
     t_wall0 = float(walls[0])
+    windows = _other_windows(walls, lat, busy)
     worst = [(walls[k], lat[k], bool(busy[k])) for k in np.argsort(-lat)[:5]]
     full_gc = [(round(a - t_wall0, 2), round(1e3 * (b - a), 1)) for a, b in collections.spans]
     after = (t >= (swapped if swapped is not None else onset)) & run.faulty[j]
@@ -201,11 +202,34 @@ async def settlement(
         "latency_p99_ms": 1e3 * latency["p99"],
         "latency_p99_ms_retraining": p99(busy),
         "latency_p99_ms_not_retraining": p99(~busy),
+        # the p99 of every other stretch of the run as long as the retraining: its own spread
+        "latency_p99_ms_other_windows": windows,
         "worst_latencies": [(round(w - t_wall0, 2), round(1e3 * v, 1), r) for w, v, r in worst],
         # (seconds from the first verdict, milliseconds): a stall that is a full collection
         "full_collections": full_gc,
         "tracked_objects": len(gc.get_objects()),
     }
+
+
+def _other_windows(walls: np.ndarray, lat: np.ndarray, busy: np.ndarray) -> dict | None:
+    """Median and largest p99 [ms] over the run's stretches as long as the retraining that do
+    not overlap it (from 5 s in, past the start-up), and how many there were."""
+    if not busy.any():
+        return None
+    t = walls - walls[0]
+    on = t[busy]
+    start, end = float(on[0]), float(on[-1])
+    length = end - start
+    if length <= 0:
+        return None
+    p99s = [
+        1e3 * float(np.quantile(lat[(t >= a) & (t < a + length)], 0.99))
+        for a in np.arange(5.0, t[-1] - length, length)
+        if (a + length <= start or a >= end) and ((t >= a) & (t < a + length)).any()
+    ]
+    if not p99s:
+        return None
+    return {"median": float(np.median(p99s)), "max": max(p99s), "windows": len(p99s)}
 
 
 async def capacity(model, crane, cranes: int, seconds: float, folder: Path) -> dict:
