@@ -291,7 +291,7 @@ def _low_priority_worker() -> None:
 
     The worker is also kept to the last of its cores: free to move, it ran on whichever core
     the service had just left between two batches, and the service came back to caches the
-    training had filled (its p99 up 29-39% while a retraining ran, against -10% to +19%
+    training had filled (its p99 up 29-40% while a retraining ran, against -15% to +23%
     pinned, on two cores: docs/fusion.md).
     """
     try:
