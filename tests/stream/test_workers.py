@@ -12,10 +12,12 @@ import pytest
 from cranesense.store.database import EventRow, SampleRow, VerdictRow
 from cranesense.store.process import StoreProcess
 from cranesense.stream import protocol as proto
+from cranesense.stream.service import ServiceConfig
 from cranesense.stream.sockets import bind_steered
 from cranesense.stream.workers import (
     CRANE_ID,
     RemoteStore,
+    WorkerPool,
     _parse_metrics,
     default_workers,
     pick_worker,
@@ -105,6 +107,40 @@ def test_the_parent_forwards_a_workers_rows_to_the_writer_as_they_came(tmp_path)
     assert [r["sequence"] for r in stored] == [0, 1, 2, 3]
     assert [r["wind_speed"] for r in stored] == [0.0, 1.0, 2.0, 3.0]
     assert verdicts[0]["verdict"] == "SAFE"
+
+
+class _Rows:
+    def __init__(self) -> None:
+        self.verdicts: list[VerdictRow] = []
+        self.events: list[EventRow] = []
+
+    def add_verdicts(self, rows) -> None:
+        self.verdicts.extend(rows)
+
+    def add_event(self, row) -> None:
+        self.events.append(row)
+
+
+class _Exited:
+    sentinel, exitcode = -1, -9
+
+
+def test_a_crane_first_read_after_its_worker_died_is_shown_unknown_too():
+    rows = _Rows()
+    pool = WorkerPool(lambda: None, rows, ServiceConfig(), 2)
+    pool._loop = type("Loop", (), {"remove_reader": lambda self, fd: None})()
+    w = pool.workers[1]
+    w.process, w.alive = _Exited(), True
+    pool._new_cranes(w, [1, 3])
+    assert w.cranes == {1, 3} and rows.verdicts == []  # alive: its own verdicts follow
+    pool._died(w)  # not serving: no restart is scheduled
+    assert sorted(v.source for v in rows.verdicts) == [1, 3]
+    pool._new_cranes(w, [3, 5])  # crane 5's first rows were still in the pipe
+    assert sorted(v.source for v in rows.verdicts) == [1, 3, 5]
+    assert all(v.verdict == "UNKNOWN" and "worker 1 stopped" in v.reasons[0] for v in rows.verdicts)
+    assert sorted(w.cards) == [1, 3, 5]
+    assert {c["verdict"] for c in w.cards.values()} == {"UNKNOWN"}
+    assert [e.kind for e in rows.events] == ["worker_lost"]
 
 
 def test_metrics_are_read_per_series_without_creation_times():

@@ -280,6 +280,7 @@ class _Worker:
     metrics: dict[tuple, float] = field(default_factory=dict)
     health: dict = field(default_factory=dict)
     died: float | None = None
+    down_reason: str = ""
     ever_ready: bool = False
 
 
@@ -505,7 +506,7 @@ class WorkerPool:
                     for row in rows:
                         store.add_event(row)
                 elif table == "cranes":
-                    self._loop.call_soon_threadsafe(w.cranes.update, rows)
+                    self._loop.call_soon_threadsafe(self._new_cranes, w, rows)
                 elif table == "ready":
                     self._loop.call_soon_threadsafe(self._ready, w, rows)
         except (EOFError, OSError):
@@ -537,15 +538,9 @@ class WorkerPool:
                 self.retired[key] += value
         w.metrics = {}
         wall = time.time()
-        reason = f"worker {w.index} stopped (exit {code}); restarting"
-        w.cards = {cid: _unknown(cid, reason, "worker_down") for cid in w.cranes}
-        if w.cranes:
-            self.store.add_verdicts(
-                [
-                    VerdictRow(cid, wall, Verdict.UNKNOWN.value, ("stale",), 0, {}, (reason,))
-                    for cid in sorted(w.cranes)
-                ]
-            )
+        w.down_reason = f"worker {w.index} stopped (exit {code}); restarting"
+        w.cards = {}
+        self._show_down(w, w.cranes)
         self.store.add_event(
             EventRow(wall, None, "worker_lost", {"worker": w.index, "exitcode": code})
         )
@@ -556,6 +551,27 @@ class WorkerPool:
         # tight loop
         delay = 0.0 if w.ever_ready else 1.0
         self._loop.call_later(delay, self._respawn, w)
+
+    def _show_down(self, w: _Worker, cranes: set[int] | list[int]) -> None:
+        """Cards and stored verdicts UNKNOWN for ``cranes`` of a worker that died."""
+        if not cranes:
+            return
+        reason, wall = w.down_reason, time.time()
+        w.cards.update({cid: _unknown(cid, reason, "worker_down") for cid in cranes})
+        self.store.add_verdicts(
+            [
+                VerdictRow(cid, wall, Verdict.UNKNOWN.value, ("stale",), 0, {}, (reason,))
+                for cid in sorted(cranes)
+            ]
+        )
+
+    def _new_cranes(self, w: _Worker, cranes: list[int]) -> None:
+        """A worker's cranes that sent their first rows; read after its death (its last rows
+        come out of the pipe after the death is seen), they are shown UNKNOWN too."""
+        new = set(cranes) - w.cranes
+        w.cranes |= new
+        if not w.alive and w.died is not None:
+            self._show_down(w, new)
 
     def _respawn(self, w: _Worker) -> None:
         if not self._stopping:
