@@ -115,20 +115,19 @@ class StoreProcess:
 
     # -- writing --------------------------------------------------------------------------
 
-    # rows go as plain tuples: pickling a named tuple calls its Python __getnewargs__ per row
     def add_samples(self, rows: Iterable[SampleRow]) -> None:
         """Send accepted samples to the writer."""
-        self._send(("samples", list(map(tuple, rows))))
+        self._send_bytes(encode_rows("samples", rows))
 
     def add_verdicts(self, rows: Iterable[VerdictRow]) -> None:
-        self._send(("verdicts", list(map(tuple, rows))))
+        self._send_bytes(encode_rows("verdicts", rows))
 
     def add_event(self, row: EventRow) -> None:
-        self._send(("events", [tuple(row)]))
+        self._send_bytes(encode_rows("events", [row]))
 
     def add_pickled(self, data: bytes | memoryview) -> None:
-        """Send rows another process pickled: ``("samples" | "verdicts" | "events", rows)``,
-        the rows as plain tuples (a service worker's, forwarded without unpickling)."""
+        """Send rows another process encoded with :func:`encode_rows` (a service worker's,
+        forwarded without unpickling)."""
         self._send_bytes(data)
 
     def _send(self, item: tuple) -> None:
@@ -238,6 +237,19 @@ class StoreProcess:
 
 # Linux's values where Python does not name them (beyond wmem_max/rmem_max: CAP_NET_ADMIN)
 _FORCE = {"SO_SNDBUFFORCE": 32, "SO_RCVBUFFORCE": 33} if sys.platform == "linux" else {}
+
+
+ROWS = {"samples": SampleRow, "verdicts": VerdictRow, "events": EventRow}
+"""The row type of each table the writer takes."""
+
+
+def encode_rows(table: str, rows: Iterable[tuple]) -> bytes:
+    """The writer's message for ``rows`` of ``table`` (a key of :data:`ROWS`).
+
+    The rows go as plain tuples: pickling a named tuple calls its Python ``__getnewargs__``
+    per row, and unpickling it its ``__new__``.
+    """
+    return pickle.dumps((table, list(map(tuple, rows))), pickle.HIGHEST_PROTOCOL)
 
 
 def _grow_buffers(sock: socket.socket) -> None:

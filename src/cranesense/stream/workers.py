@@ -64,7 +64,8 @@ from aiohttp import web
 from prometheus_client.parser import text_string_to_metric_families
 
 from cranesense.safety import Verdict
-from cranesense.store.database import EventRow, SampleRow, VerdictRow
+from cranesense.store.database import EventRow, VerdictRow
+from cranesense.store.process import ROWS, encode_rows
 from cranesense.stream import protocol as proto
 from cranesense.stream.service import DRAIN, FORWARD_STAMP, CraneService, ServiceConfig
 from cranesense.stream.sockets import (
@@ -126,12 +127,9 @@ def _grow_pipe(conn: Connection) -> None:
 
 
 def _message(kind: bytes, payload: Any) -> bytes:
-    """One message on a worker's pipe: a kind byte, then the pickled payload.
-
-    A table's payload is ``(table, rows as plain tuples)``, the very bytes
-    :meth:`~cranesense.store.process.StoreProcess.add_pickled` takes, so the parent hands
-    them to its writer without unpickling them.
-    """
+    """One message on a worker's pipe: a kind byte, then the pickled payload (a table's rows
+    are :func:`~cranesense.store.process.encode_rows`' bytes instead, which the parent hands
+    to its writer without unpickling them)."""
     return kind + pickle.dumps(payload, pickle.HIGHEST_PROTOCOL)
 
 
@@ -144,15 +142,15 @@ def read_message(data: bytes) -> tuple[str, Any]:
     if kind == _READY:
         return "ready", payload
     table, rows = payload
-    row = {"samples": SampleRow, "verdicts": VerdictRow, "events": EventRow}[table]
+    row = ROWS[table]
     return table, [row._make(r) for r in rows]
 
 
 class RemoteStore:
     """A worker's store: every row goes to the parent, which alone writes the database.
 
-    Rows go pickled as plain tuples (a named tuple pickles through a Python call per row),
-    and each crane's id once, with its first samples: the parent knows every worker's cranes
+    Rows go in the writer's own encoding (:func:`~cranesense.store.process.encode_rows`), and
+    each crane's id once, with its first samples: the parent knows every worker's cranes
     without asking.
 
     Parameters
@@ -167,13 +165,13 @@ class RemoteStore:
         self._cranes: set[int] = set()
         self.path = "parent"
 
-    def _send(self, table: str, rows: list[tuple]) -> None:
+    def _send(self, table: str, rows: list) -> None:
         # a blocking send: if the parent falls behind, the worker waits rather than losing rows
-        self._conn.send_bytes(_message(_TABLES[table], (table, rows)))
+        self._conn.send_bytes(_TABLES[table] + encode_rows(table, rows))
         self._handed[table] += len(rows)
 
     def add_samples(self, rows) -> None:
-        rows = list(map(tuple, rows))
+        rows = list(rows)
         new = {r[0] for r in rows}
         new -= self._cranes
         if new:  # before its rows: the parent knows the crane when they are committed
@@ -182,10 +180,10 @@ class RemoteStore:
         self._send("samples", rows)
 
     def add_verdicts(self, rows) -> None:
-        self._send("verdicts", list(map(tuple, rows)))
+        self._send("verdicts", list(rows))
 
     def add_event(self, row: EventRow) -> None:
-        self._send("events", [tuple(row)])
+        self._send("events", [row])
 
     def ready(self, port: int) -> None:
         """Tell the parent the worker listens on ``port``."""
@@ -540,7 +538,7 @@ class WorkerPool:
         wall = time.time()
         w.down_reason = f"worker {w.index} stopped (exit {code}); restarting"
         w.cards = {}
-        self._show_down(w, w.cranes)
+        self._show_down(w, w.cranes, wall)
         self.store.add_event(
             EventRow(wall, None, "worker_lost", {"worker": w.index, "exitcode": code})
         )
@@ -552,11 +550,11 @@ class WorkerPool:
         delay = 0.0 if w.ever_ready else 1.0
         self._loop.call_later(delay, self._respawn, w)
 
-    def _show_down(self, w: _Worker, cranes: set[int] | list[int]) -> None:
-        """Cards and stored verdicts UNKNOWN for ``cranes`` of a worker that died."""
+    def _show_down(self, w: _Worker, cranes: set[int], wall: float) -> None:
+        """Cards and stored verdicts UNKNOWN (at ``wall``) for ``cranes`` of a dead worker."""
         if not cranes:
             return
-        reason, wall = w.down_reason, time.time()
+        reason = w.down_reason
         w.cards.update({cid: _unknown(cid, reason, "worker_down") for cid in cranes})
         self.store.add_verdicts(
             [
@@ -571,7 +569,7 @@ class WorkerPool:
         new = set(cranes) - w.cranes
         w.cranes |= new
         if not w.alive and w.died is not None:
-            self._show_down(w, new)
+            self._show_down(w, new, time.time())
 
     def _respawn(self, w: _Worker) -> None:
         if not self._stopping:
