@@ -236,6 +236,9 @@ def load_run(
         "sent": sent,
         "lost": sent - (after["accepted"] - before["accepted"]),
         "dropped": udp_drops() - drops0,
+        # the service's own count of its sockets' drops (the line above: every socket here)
+        "socket_full": after.get("dropped", {}).get("socket_full", 0)
+        - before.get("dropped", {}).get("socket_full", 0),
         "rejected": {
             k: v - before["rejected"].get(k, 0)
             for k, v in after["rejected"].items()
@@ -367,7 +370,8 @@ def main() -> None:
             print(
                 f"load: {r['cranes']} cranes at 100 Hz ({r['rate']:,.0f} datagrams/s) for "
                 f"{args.seconds:g} s: {r['lost']} of {r['sent']} lost ({r['dropped']} dropped by "
-                f"the kernel for a full receive buffer), latency p50 "
+                f"the kernel for a full receive buffer, {r['socket_full']} of them at the "
+                f"service's sockets), latency p50 "
                 f"{r['p50_ms']:.2f} ms, p99 {r['p99_ms']:.2f} ms, service CPU {r['cpu']:.0%} "
                 f"(with its store writer and workers {r['cpu_tree']:.0%}), "
                 f"rejected {r['rejected']}; CPU time stolen by the VM's host {r['steal']:.1%}"
@@ -377,7 +381,7 @@ def main() -> None:
                 ok = r["lost"] == 0 and r["p99_ms"] <= 20.0
                 print(
                     f"ramp: {cranes} cranes ({r['rate']:,.0f}/s): lost {r['lost']} (kernel drops "
-                    f"{r['dropped']}), p99 "
+                    f"{r['dropped']}, at the service's sockets {r['socket_full']}), p99 "
                     f"{r['p99_ms']:.2f} ms, CPU {r['cpu']:.0%} ({r['cpu_tree']:.0%} with its "
                     f"children), stolen {r['steal']:.1%} -> "
                     f"{'sustained' if ok else 'NOT sustained'}"

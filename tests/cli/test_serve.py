@@ -89,6 +89,19 @@ def test_kill_minus_9_under_load_keeps_every_committed_sample(service):
         assert store.count("samples") >= committed
 
 
+def test_steering_with_one_worker_is_noted_not_ignored_silently(capsys):
+    from cranesense.cli.main import app
+
+    # the crane is unknown: the command stops after its checks, before it binds anything
+    args = ["serve", "--model", "gaps", "--steering", "dispatcher", "--crane", "no-such-crane"]
+    with pytest.raises(SystemExit) as exit_:
+        app(args, prog_name="cranesense")
+    err = capsys.readouterr().err.strip().splitlines()
+    assert exit_.value.code == 2
+    assert err[0] == "note: --steering dispatcher has no effect with one worker"
+    assert err[1].startswith("error:") and "no-such-crane" in err[1]
+
+
 def test_bad_addresses_and_keys_are_one_line_errors(tmp_path, cli_error):
     short_key = tmp_path / "k"
     short_key.write_bytes(b"short")
@@ -97,6 +110,7 @@ def test_bad_addresses_and_keys_are_one_line_errors(tmp_path, cli_error):
         ["serve", "--model", "gaps", "--http", "127.0.0.1:99999"],
         ["serve", "--model", "gaps", "--key-file", str(short_key)],
         ["serve", "--model", "gaps", "--adhesion-factor", "1.5"],
+        ["serve", "--model", "gaps", "--workers", "2", "--steering", "sideways"],
         ["emulate", "calm", "--to", "127.0.0.1:1", "--fault", "melt=1"],
         ["emulate", "calm", "--to", "127.0.0.1:1", "--speed", "warp"],
         ["serve", "--model", "gaps", "--fusion"],

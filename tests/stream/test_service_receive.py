@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from prometheus_client import generate_latest
 
 from cranesense.fusion.gap_estimator import RailGapEstimator
 from cranesense.fusion.plant import plant_channels
@@ -25,13 +26,15 @@ from cranesense.stream.service import (
     CraneService,
     ServiceConfig,
 )
-from cranesense.stream.sockets import bind_udp
+from cranesense.stream.sockets import bind_udp, receive_drops
 from tests.stream.test_protocol_batch import KEY, datagrams
 
 LOOPBACK = "127.0.0.1"
 
 
-async def started(tmp_path, crane, key=None, stale_periods=1e3, dispatcher=None):
+async def started(
+    tmp_path, crane, key=None, stale_periods=1e3, dispatcher=None, receive_buffer=8 << 20
+):
     """A rail-gap service on a free loopback port (no HTTP, by default never stale) and its
     store; with ``dispatcher``, a worker taking stamped datagrams from that address."""
     store = SQLiteStore(
@@ -47,6 +50,7 @@ async def started(tmp_path, crane, key=None, stale_periods=1e3, dispatcher=None)
             key=key,
             stale_periods=stale_periods,
             dispatcher=dispatcher,
+            receive_buffer=receive_buffer,
         ),
     )
     await service.start()
@@ -224,3 +228,44 @@ def test_the_receive_buffer_is_what_was_asked_for_where_permitted():
         assert got == 2 * asked
     else:
         assert got == 2 * min(asked, cap)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="SO_MEMINFO: Linux")
+def test_datagrams_the_kernel_dropped_at_a_full_socket_are_counted(tmp_path, crane):
+    # a small receive buffer and the loop held while a burst comes: what the kernel could
+    # not keep is counted, so that sent = accepted + rejected + dropped, in /health and
+    # /metrics alike
+    data = datagrams(np.random.default_rng(3), 300, None)
+    probe = bind_udp((LOOPBACK, 0), 4096)
+    if receive_drops(probe) is None:
+        probe.close()
+        pytest.skip("this kernel does not count a socket's drops")
+    probe.close()
+
+    async def main():
+        service, store = await started(tmp_path, crane, receive_buffer=4096)
+        assert service.dropped == {"socket_full": 0}
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        for d in data:  # no await: nothing is read meanwhile
+            sock.sendto(d, service.listen_address)
+        sock.close()
+        # loopback delivery may finish in the kernel's own time: read until all are told
+        for _ in range(1000):
+            counted = service.accepted + sum(service.rejections.values())
+            dropped = service.dropped["socket_full"]
+            if counted + dropped >= len(data):
+                break
+            await asyncio.sleep(0.02)
+        await asyncio.sleep(0.05)
+        text = generate_latest(service.metrics.registry).decode()
+        counted = service.accepted + sum(service.rejections.values())
+        dropped = service.dropped["socket_full"]
+        await service.stop()
+        store.close()
+        return dropped, counted, text, service.dropped
+
+    dropped, counted, text, after = asyncio.run(main())
+    assert 0 < dropped < len(data)
+    assert counted + dropped == len(data)
+    assert f'cranesense_datagrams_dropped_total{{reason="socket_full"}} {float(dropped)!r}' in text
+    assert after == {"socket_full": dropped}  # still readable once the socket is closed

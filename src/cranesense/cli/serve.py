@@ -256,15 +256,16 @@ def serve(
         ),
     ] = 1,
     steering: Annotated[
-        str,
+        str | None,
         typer.Option(
             "--steering",
             metavar="kernel|dispatcher",
             help="With --workers: how a crane's datagrams reach its worker. kernel: each "
             "worker reads its share of the port, picked by crane id (Linux; the dispatcher "
-            "elsewhere); dispatcher: this process reads the port and forwards.",
+            "elsewhere); dispatcher: this process reads the port and forwards. "
+            "[default: kernel]",
         ),
-    ] = "kernel",
+    ] = None,
 ) -> None:
     """Receive sensor datagrams, judge every crane, publish and store the verdicts."""
     if not 0.0 < adhesion_factor <= 1.0:
@@ -323,13 +324,15 @@ def serve(
         fail(f"--rate {rate} and --stale-periods {stale_periods} must be positive")
     if workers < 0:
         fail(f"--workers {workers}: must be 0 (one per core) or more")
-    if steering not in STEERING:
+    if steering is not None and steering not in STEERING:
         fail(f"--steering {steering}: must be one of {', '.join(STEERING)}")
     n_workers = workers or default_workers()
     if n_workers > 1 and sinks:
         if workers:
             fail("--opcua and --mqtt run with --workers 1 only (for now)")
         n_workers = 1  # the publishers see every crane in one process
+    if steering is not None and n_workers == 1:
+        typer.echo(f"note: --steering {steering} has no effect with one worker", err=True)
     with user_errors():
         spec = load_crane(crane)
         if history is not None and not fusion:
@@ -354,7 +357,14 @@ def serve(
             build = functools.partial(_build_worker, model, crane, rate, fusion, history, advice)
             asyncio.run(
                 _run_workers(
-                    build, n_workers, estimator.version, spec, store, config, tokens, steering
+                    build,
+                    n_workers,
+                    estimator.version,
+                    spec,
+                    store,
+                    config,
+                    tokens,
+                    steering or "kernel",
                 )
             )
         else:

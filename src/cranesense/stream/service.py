@@ -50,7 +50,13 @@ from cranesense.store.database import EventRow, SampleRow, SQLiteStore, VerdictR
 from cranesense.stream import protocol as proto
 from cranesense.stream.portal import CORNER_CHANNELS, ClearedPortal, PortalJudge, PortalResult
 from cranesense.stream.session import Session, step_phase
-from cranesense.stream.sockets import ANCILLARY_SIZE, arrival_time, bind_udp, stamp_arrivals
+from cranesense.stream.sockets import (
+    ANCILLARY_SIZE,
+    arrival_time,
+    bind_udp,
+    receive_drops,
+    stamp_arrivals,
+)
 from cranesense.stream.sockets import dumps as _dumps
 
 Address = tuple[str, int]
@@ -163,6 +169,7 @@ class _Counts:
         self.criteria: Counter[str] = Counter()
         self.latency = [0] * (len(LATENCY_BUCKETS) + 1)  # the last: beyond every bound
         self.latency_sum = 0.0
+        self.socket_full: Callable[[], int | None] = lambda: None  # read from the kernel
 
     def observe(self, latency: float) -> None:
         self.latency[bisect.bisect_left(LATENCY_BUCKETS, latency)] += 1
@@ -182,6 +189,15 @@ class _CountsCollector(Collector):
         for reason, n in sorted(c.rejected.items()):
             rejected.add_metric([reason], n)
         yield rejected
+        full = c.socket_full()
+        if full is not None:
+            dropped = CounterMetricFamily(
+                "cranesense_datagrams_dropped",
+                "Datagrams lost before they were read",
+                labels=["reason"],
+            )
+            dropped.add_metric(["socket_full"], full)
+            yield dropped
         verdicts = CounterMetricFamily("cranesense_verdicts", "Verdicts issued", labels=["verdict"])
         for v in Verdict:
             verdicts.add_metric([v.value], c.verdicts[v.value])
@@ -269,6 +285,7 @@ class CraneService:
         self._advice: dict[int, tuple[object, dict, dict[str, float], tuple[str, ...]]] = {}
         self._sock: socket.socket | None = None
         self._stamped = False
+        self._last_socket_full: int | None = None
         self._read_until = -math.inf  # the newest arrival read from the socket
         self.upstream: socket.socket | None = None
         self.port_socket: socket.socket | None = None
@@ -295,6 +312,8 @@ class CraneService:
         sock = self.port_socket
         if sock is None:
             sock = bind_udp(self.config.listen, self.config.receive_buffer)
+            # a share of the port is counted by the process that holds it for the run
+            self.metrics.counts.socket_full = lambda: self._socket_full(sock)
         self._sock = sock
         self._stamped = stamp_arrivals(sock)
         self.listen_address = sock.getsockname()[:2]
@@ -353,6 +372,19 @@ class CraneService:
     def rejections(self) -> Counter[str]:
         """Rejected datagrams so far, by reason."""
         return self.metrics.counts.rejected
+
+    @property
+    def dropped(self) -> dict[str, int]:
+        """Datagrams lost before they were read, by reason: ``socket_full``, those the kernel
+        dropped at the service's socket (empty for a share of the port it was given)."""
+        full = self.metrics.counts.socket_full()
+        return {} if full is None else {"socket_full": full}
+
+    def _socket_full(self, sock: socket.socket) -> int | None:
+        # the count stays readable after stop closed the socket
+        if sock.fileno() >= 0:
+            self._last_socket_full = receive_drops(sock)
+        return self._last_socket_full
 
     @property
     def fusing(self) -> bool:
@@ -890,6 +922,7 @@ class CraneService:
                 "samples_committed": self.store.committed["samples"],
                 "accepted": self.accepted,
                 "rejected": dict(self.rejections),
+                "dropped": self.dropped,
                 "latency": self.latency_quantiles(),
             }
         )

@@ -1,6 +1,6 @@
 """The service's sockets and JSON: one UDP bind for the service and the worker pool's
-dispatcher, the port split over workers by crane id in the kernel, and the HTTP API's JSON
-writer (non-finite numbers as ``null``)."""
+dispatcher, the port split over workers by crane id in the kernel, the kernel's count of
+datagrams a socket dropped, and the HTTP API's JSON writer (non-finite numbers as ``null``)."""
 
 from __future__ import annotations
 
@@ -22,6 +22,10 @@ SO_RCVBUFFORCE: int | None = getattr(
 )
 """Linux's option for a receive buffer beyond ``net.core.rmem_max`` (needs CAP_NET_ADMIN; the
 generic value: Python does not name it); None elsewhere."""
+SO_MEMINFO: int | None = getattr(socket, "SO_MEMINFO", 55 if sys.platform == "linux" else None)
+"""Linux's option (4.12 and later) for a socket's memory figures, ``struct sk_meminfo`` (the
+generic value: Python does not name it); None elsewhere."""
+_SK_MEMINFO_DROPS = 8  # its index of the datagrams dropped at the socket
 _TIMESPEC = struct.Struct("@qq")
 ANCILLARY_SIZE = socket.CMSG_SPACE(_TIMESPEC.size)
 """Room for one arrival stamp in ``recvmsg``'s ancillary data [bytes]."""
@@ -129,6 +133,25 @@ def arrival_time(ancillary: list[tuple[int, int, bytes]]) -> float | None:
             sec, nsec = _TIMESPEC.unpack_from(data)
             return sec + nsec * 1e-9
     return None
+
+
+def receive_drops(sock: socket.socket) -> int | None:
+    """Datagrams the kernel dropped at ``sock`` since it was made (its receive buffer full
+    when they came, or their memory refused), or None where the system does not tell.
+
+    The count is the socket's own (``SK_MEMINFO_DROPS``), so it names the datagrams lost
+    before the service could read them, which no count of what was read can show.
+    """
+    if SO_MEMINFO is None:
+        return None
+    size = 4 * (_SK_MEMINFO_DROPS + 1)
+    try:
+        raw = sock.getsockopt(socket.SOL_SOCKET, SO_MEMINFO, 64)
+    except OSError:  # before Linux 4.12, or a closed socket
+        return None
+    if len(raw) < size:
+        return None
+    return struct.unpack_from(f"={_SK_MEMINFO_DROPS + 1}I", raw)[_SK_MEMINFO_DROPS]
 
 
 def grow_receive_buffer(sock: socket.socket | None, size: int) -> None:

@@ -73,6 +73,7 @@ from cranesense.stream.sockets import (
     arrival_time,
     bind_steered,
     bind_udp,
+    receive_drops,
     stamp_arrivals,
 )
 from cranesense.stream.sockets import dumps as _dumps
@@ -88,6 +89,8 @@ WATCHED = 2.0
 """A view read within this long is being watched [s]."""
 log = logging.getLogger(__name__)
 COUNTER_SUFFIXES = ("_total", "_bucket", "_sum", "_count")
+SOCKET_FULL = ("cranesense_datagrams_dropped_total", (("reason", "socket_full"),))
+"""The metric key of the datagrams the kernel dropped, a socket's buffer full."""
 
 
 def default_workers(cores: int | None = None) -> int:
@@ -610,6 +613,12 @@ class WorkerPool:
             except OSError:
                 self.dropped["worker_down"] += 1
 
+    def _socket_full(self) -> int:
+        """Datagrams the kernel dropped at the port's sockets, every share or the
+        dispatcher's (counted since they were bound, at start)."""
+        socks = self._steered if self._steered is not None else [self._sock]
+        return sum(receive_drops(s) or 0 for s in socks if s is not None and s.fileno() >= 0)
+
     # -- the workers' state ---------------------------------------------------------------
 
     def _session(self, w: _Worker) -> aiohttp.ClientSession:
@@ -724,7 +733,12 @@ class WorkerPool:
                 "samples_committed": self.store.committed["samples"],
                 "accepted": sum(h.get("accepted", 0) for h in live),
                 "rejected": dict(rejected),
-                "dropped": dict(self.dropped),
+                "dropped": {
+                    **self.dropped,
+                    "socket_full": self._socket_full()
+                    + int(self.retired[SOCKET_FULL])
+                    + sum(h.get("dropped", {}).get("socket_full", 0) for h in live),
+                },
                 "workers": [
                     {
                         "index": w.index,
@@ -758,6 +772,9 @@ class WorkerPool:
             total[("cranesense_datagrams_dropped_total", (("reason", reason),))] = self.dropped[
                 reason
             ]
+        # the port's sockets are this process's; a worker's own socket (behind a dispatcher)
+        # is in its figures, and a dead one's in the retired totals
+        total[SOCKET_FULL] += self._socket_full()
         lines = []
         for (name, labels), value in sorted(total.items()):
             label = ",".join(f'{k}="{v}"' for k, v in labels)
