@@ -11,9 +11,14 @@ With ``--contend`` each run is repeated beside a process that keeps another core
 store's writer and the emulator do in a live run: on a virtual machine whose cores share a
 physical one (or its caches), the same Python then costs more per datagram.
 
+With ``--fusion`` the cranes send the fusion plant's stream (``cranesense emulate plant``) to a
+fusion bank (``serve --fusion``); with ``--pair`` each run is repeated as two copies at once,
+each held to its own core, as two workers of ``serve --workers 2`` run: what sharing the
+machine costs the verdict path itself.
+
 Run: ``python benchmarks/bench_service_path.py MODEL_DIR [--cranes 150] [--steps 400]
-[--repeat 3] [--contend]``; compare two versions of the code with ``PYTHONPATH=OTHER/src`` in the
-same hour.
+[--repeat 3] [--contend] [--fusion] [--pair]``; compare two versions of the code with
+``PYTHONPATH=OTHER/src`` in the same hour.
 """
 
 from __future__ import annotations
@@ -22,6 +27,8 @@ import argparse
 import asyncio
 import contextlib
 import gc
+import json
+import os
 import subprocess
 import sys
 import time
@@ -29,9 +36,10 @@ from pathlib import Path
 
 from cranesense.advisory.advisor import Advisor
 from cranesense.cli.emulate import resolve_crane
-from cranesense.cli.serve import load_estimator
-from cranesense.fusion.plant import plant_channels
-from cranesense.spec import load_scenario
+from cranesense.cli.serve import load_estimator, load_fusion
+from cranesense.fusion.plant import Plant, plant_channels
+from cranesense.scenario import parse_faults
+from cranesense.spec import load_crane, load_scenario
 from cranesense.stream import protocol as proto
 from cranesense.stream.emulator import Emulator, state_channels
 from cranesense.stream.portal import portal_channels
@@ -58,11 +66,21 @@ class DroppingStore:
         self.events += 1
 
 
-def run_once(model: str, scenario: str, cranes: int, steps: int) -> dict[str, float]:
-    sc = load_scenario(scenario)
-    spec = resolve_crane(sc, None, scenario)
-    channels = portal_channels(spec, state_channels(sc, plant_channels(sc, spec)))
-    emulator = Emulator(channels, 100.0, range(1, cranes + 1), None)
+def run_once(
+    model: str, scenario: str, cranes: int, steps: int, fusion: bool = False
+) -> dict[str, float]:
+    if fusion:  # the plant's sensors at their own rates, as `cranesense emulate plant`
+        spec = load_crane("hydropower-150t")
+        plant = Plant(spec, parse_faults([]), seed=0)
+        duration = (steps + WARM_UP) / 100.0 + 1.0
+        emulator = Emulator.from_plant(plant.run(duration), range(1, cranes + 1), None, None, 0)
+        estimator = load_fusion(model, spec, None)
+    else:
+        sc = load_scenario(scenario)
+        spec = resolve_crane(sc, None, scenario)
+        channels = portal_channels(spec, state_channels(sc, plant_channels(sc, spec)))
+        emulator = Emulator(channels, 100.0, range(1, cranes + 1), None)
+        estimator = load_estimator(model, spec, 100.0)
     by_step: dict[int, list[bytes]] = {}
     for t, _, data in emulator.datagrams(1.7e9):
         by_step.setdefault(round(t * 100), []).append(data)
@@ -72,7 +90,7 @@ def run_once(model: str, scenario: str, cranes: int, steps: int) -> dict[str, fl
     store = DroppingStore()
     now = [0.0]
     service = CraneService(
-        load_estimator(model, spec, 100.0),
+        estimator,
         spec,
         store,  # type: ignore[arg-type]
         ServiceConfig(http=None, stale_periods=50),
@@ -119,6 +137,8 @@ def run_once(model: str, scenario: str, cranes: int, steps: int) -> dict[str, fl
         return asyncio.run(feed())
     finally:
         gc.unfreeze()
+        if fusion:
+            estimator.close()
 
 
 @contextlib.contextmanager
@@ -146,21 +166,66 @@ def main() -> None:
     ap.add_argument(
         "--contend", action="store_true", help="repeat each run beside a busy core as well"
     )
+    ap.add_argument("--fusion", action="store_true", help="the fusion plant and bank")
+    ap.add_argument(
+        "--pair", action="store_true", help="repeat each run as two copies, one per core"
+    )
+    ap.add_argument("--copy", type=int, help=argparse.SUPPRESS)  # a --pair copy's core
     args = ap.parse_args()
+    if args.copy is not None:
+        os.sched_setaffinity(0, {args.copy})
+        f = run_once(str(args.model), args.scenario, args.cranes, args.steps, args.fusion)
+        print(json.dumps(f), flush=True)
+        return
+    ways = ["alone"]
+    if args.contend:
+        ways.append("beside a busy core")
+    if args.pair:
+        ways.append("two copies at once")
     for r in range(args.repeat):
-        for contended in (False, True) if args.contend else (False,):
-            with busy_core(contended):
-                f = run_once(str(args.model), args.scenario, args.cranes, args.steps)
-            core = f["total_us_per_datagram"] * 1e-6 * args.cranes * 100.0
-            where = " beside a busy core" if contended else ""
-            print(
-                f"run {r + 1}{where}: {args.cranes} cranes, {args.steps} sample steps, "
-                f"{f['verdicts']} verdicts: receive {f['receive_us_per_datagram']:.1f} us per "
-                f"datagram, judge {f['judge_us_per_verdict']:.1f} us per verdict; "
-                f"{f['total_us_per_datagram']:.1f} us per datagram in all, {core:.0%} of a core "
-                "at 100 Hz",
-                flush=True,
-            )
+        for way in ways:
+            if way == "two copies at once":
+                results = pair(sys.argv[1:])
+            else:
+                with busy_core(way != "alone"):
+                    results = [
+                        run_once(
+                            str(args.model), args.scenario, args.cranes, args.steps, args.fusion
+                        )
+                    ]
+            for f in results:
+                core = f["total_us_per_datagram"] * 1e-6 * args.cranes * 100.0
+                print(
+                    f"run {r + 1}, {way}: {args.cranes} cranes, {args.steps} sample steps, "
+                    f"{f['verdicts']} verdicts: receive {f['receive_us_per_datagram']:.1f} us "
+                    f"per datagram, judge {f['judge_us_per_verdict']:.1f} us per verdict; "
+                    f"{f['total_us_per_datagram']:.1f} us per datagram in all, {core:.0%} of a "
+                    "core at 100 Hz",
+                    flush=True,
+                )
+
+
+def pair(argv: list[str]) -> list[dict[str, float]]:
+    """This benchmark's run as two processes at once, held to cores 0 and 1."""
+    cores = sorted(os.sched_getaffinity(0))
+    if len(cores) < 2:
+        raise SystemExit("--pair needs two cores")
+    argv = [a for a in argv if a not in ("--pair", "--contend")]
+    copies = [
+        subprocess.Popen(
+            [sys.executable, __file__, *argv, "--repeat", "1", "--copy", str(core)],
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        for core in cores[:2]
+    ]
+    out = []
+    for c in copies:
+        text, _ = c.communicate()
+        if c.returncode != 0:
+            raise SystemExit(f"a --pair copy failed (exit {c.returncode})")
+        out.append(json.loads(text.strip().splitlines()[-1]))
+    return out
 
 
 if __name__ == "__main__":
