@@ -14,10 +14,12 @@ physical one (or its caches), the same Python then costs more per datagram.
 With ``--fusion`` the cranes send the fusion plant's stream (``cranesense emulate plant``) to a
 fusion bank (``serve --fusion``); with ``--pair`` each run is repeated as two copies at once,
 each held to its own core, as two workers of ``serve --workers 2`` run: what sharing the
-machine costs the verdict path itself.
+machine costs the verdict path itself; with ``--retrainer`` the fusion bank's retraining worker
+starts just before the timed steps, as ``serve`` starts it, so that what its start-up takes from
+the verdict path is in the figures (run under ``taskset -c 0`` to share one core with it).
 
 Run: ``python benchmarks/bench_service_path.py MODEL_DIR [--cranes 150] [--steps 400]
-[--repeat 3] [--contend] [--fusion] [--pair]``; compare two versions of the code with
+[--repeat 3] [--contend] [--fusion] [--pair] [--retrainer]``; compare two versions of the code with
 ``PYTHONPATH=OTHER/src`` in the same hour.
 """
 
@@ -67,7 +69,12 @@ class DroppingStore:
 
 
 def run_once(
-    model: str, scenario: str, cranes: int, steps: int, fusion: bool = False
+    model: str,
+    scenario: str,
+    cranes: int,
+    steps: int,
+    fusion: bool = False,
+    retrainer: bool = False,
 ) -> dict[str, float]:
     if fusion:  # the plant's sensors at their own rates, as `cranesense emulate plant`
         spec = load_crane("hydropower-150t")
@@ -87,6 +94,8 @@ def run_once(
     order = sorted(by_step)[: steps + WARM_UP]
     if len(order) < steps + WARM_UP:
         raise SystemExit(f"{scenario} has {len(order)} sample steps, {steps + WARM_UP} needed")
+    if fusion and retrainer:
+        estimator.start()  # as serve starts it: its start-up overlaps the timed steps
     store = DroppingStore()
     now = [0.0]
     service = CraneService(
@@ -170,11 +179,18 @@ def main() -> None:
     ap.add_argument(
         "--pair", action="store_true", help="repeat each run as two copies, one per core"
     )
+    ap.add_argument(
+        "--retrainer",
+        action="store_true",
+        help="with --fusion: start the retraining worker as serve does, just before the timing",
+    )
     ap.add_argument("--copy", type=int, help=argparse.SUPPRESS)  # a --pair copy's core
     args = ap.parse_args()
     if args.copy is not None:
         os.sched_setaffinity(0, {args.copy})
-        f = run_once(str(args.model), args.scenario, args.cranes, args.steps, args.fusion)
+        f = run_once(
+            str(args.model), args.scenario, args.cranes, args.steps, args.fusion, args.retrainer
+        )
         print(json.dumps(f), flush=True)
         return
     ways = ["alone"]
@@ -190,7 +206,12 @@ def main() -> None:
                 with busy_core(way != "alone"):
                     results = [
                         run_once(
-                            str(args.model), args.scenario, args.cranes, args.steps, args.fusion
+                            str(args.model),
+                            args.scenario,
+                            args.cranes,
+                            args.steps,
+                            args.fusion,
+                            args.retrainer,
                         )
                     ]
             for f in results:

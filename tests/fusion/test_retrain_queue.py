@@ -10,11 +10,19 @@ import time
 from dataclasses import replace
 
 import numpy as np
+import pytest
 
 from cranesense.fusion.bank import MOVE_CHANNEL, FusionBank
 from cranesense.fusion.loop import FusionConfig
 from cranesense.fusion.plant import Plant
-from cranesense.fusion.retrain import RetrainJob, RetrainQueue, RetrainResult, WorkerDied
+from cranesense.fusion.retrain import (
+    RetrainJob,
+    RetrainQueue,
+    RetrainResult,
+    WorkerDied,
+    _background_pool,
+    background_niceness,
+)
 from cranesense.scenario import parse_faults
 from cranesense.spec import load_crane
 
@@ -107,6 +115,22 @@ def test_the_worker_runs_only_on_time_and_a_core_the_service_leaves(tiny_model):
         ours = os.sched_getaffinity(0)
         # one core, the last of ours (the others stay the service's)
         assert (got[1].n_train, got[1].n_val) == (1, max(ours))
+
+
+@pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="SCHED_IDLE: Linux")
+def test_the_worker_is_in_the_background_from_its_start_up_on():
+    # the spawned interpreter imports for about two seconds before the pool's initializer
+    # runs in it; its parent lowers it as it spawns, so those seconds take no CPU from the
+    # service either: its policy, niceness and core are the background's at once
+    pool = _background_pool()
+    try:
+        (pid,) = pool._processes
+        assert os.sched_getscheduler(pid) == os.SCHED_IDLE
+        assert os.getpriority(os.PRIO_PROCESS, pid) == background_niceness()
+        ours = os.sched_getaffinity(0)
+        assert os.sched_getaffinity(pid) == ({max(ours)} if len(ours) > 1 else ours)
+    finally:
+        pool.shutdown(wait=True)
 
 
 def test_a_result_from_the_shared_worker_is_swapped_in(tiny_model):

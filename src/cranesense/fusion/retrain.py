@@ -282,35 +282,61 @@ def load_history(
     return ds.arrays(model.features_, chosen), ds.arrays(model.outputs_, chosen)
 
 
-def _low_priority_worker() -> None:
-    """Retraining only on CPU time the verdict path leaves over.
+def background_niceness() -> int:
+    """The niceness of a retraining worker: ten above this process's (at most 19)."""
+    return min(19, os.getpriority(os.PRIO_PROCESS, 0) + 10)
 
-    Linux's SCHED_IDLE class (no privilege needed) runs the worker only when no normal task
-    wants the core and gives the core back at once when one wakes; a niced task still takes
-    its share and delays a waking service by a scheduler slice. Elsewhere: nice 10.
 
-    The worker is also kept to the last of its cores: free to move, it ran on whichever core
-    the service had just left between two batches, and the service came back to caches the
-    training had filled (its p99 up 29-40% while a retraining ran, against -15% to +23%
-    pinned, on two cores: docs/fusion.md).
+def to_background(pid: int = 0, niceness: int | None = None) -> None:
+    """Put process ``pid`` (0: this one) on the CPU time the verdict path leaves over.
+
+    Linux's SCHED_IDLE class (no privilege needed) runs it only when no normal task wants the
+    core and gives the core back at once when one wakes; a niced task still takes its share
+    and delays a waking service by a scheduler slice. Elsewhere: ``niceness`` (default
+    :func:`background_niceness`). It is also kept to the last of its cores: free to move, it
+    ran on whichever core the service had just left between two batches, and the service came
+    back to caches the training had filled (its p99 up 29-40% while a retraining ran, against
+    -15% to +23% pinned, on two cores: docs/fusion.md). Idempotent; what the system refuses is
+    left as it was.
     """
-    try:
-        os.nice(10)
-    except OSError:  # pragma: no cover - not permitted on some systems
-        pass
+    target = background_niceness() if niceness is None else niceness
+    with contextlib.suppress(OSError):  # pragma: no cover - not permitted on some systems
+        os.setpriority(os.PRIO_PROCESS, pid, target)
     if hasattr(os, "SCHED_IDLE"):
-        try:
-            os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
-        except OSError:  # pragma: no cover - refused by a container's policy
-            pass
+        with contextlib.suppress(OSError):  # pragma: no cover - refused by a container's policy
+            os.sched_setscheduler(pid, os.SCHED_IDLE, os.sched_param(0))
     if hasattr(os, "sched_setaffinity"):
-        cores = os.sched_getaffinity(0)
+        cores = os.sched_getaffinity(pid)
         if len(cores) > 1:
             with contextlib.suppress(OSError):
-                os.sched_setaffinity(0, {max(cores)})
+                os.sched_setaffinity(pid, {max(cores)})
+
+
+def _low_priority_worker(niceness: int) -> None:
+    """A retraining worker's initializer: in the background (:func:`to_background`, which its
+    parent has already done as it spawned, so that the interpreter's start-up and imports ran
+    there too), one torch thread."""
+    to_background(0, niceness)
     import torch
 
     torch.set_num_threads(1)
+
+
+def _background_pool() -> cf.ProcessPoolExecutor:
+    """A one-process pool whose worker is put in the background from its first instruction."""
+    niceness = background_niceness()
+    pool = cf.ProcessPoolExecutor(
+        1,
+        mp_context=multiprocessing.get_context("spawn"),
+        initializer=_low_priority_worker,
+        initargs=(niceness,),
+    )
+    pool.submit(_worker_ready)  # spawns now: its start-up (about 2 s of imports) is done ahead
+    # the initializer runs only after the spawned interpreter has imported what unpickling it
+    # needs (torch among it): lowered from here, those seconds do not compete with the service
+    for pid in list(getattr(pool, "_processes", None) or {}):
+        to_background(pid, niceness)
+    return pool
 
 
 Trainer = Callable[[RetrainJob], RetrainResult]
@@ -359,11 +385,7 @@ class Retrainer:
             return
         if self._pool is None:
             if self.mode == "process":
-                self._pool = cf.ProcessPoolExecutor(
-                    1,
-                    mp_context=multiprocessing.get_context("spawn"),
-                    initializer=_low_priority_worker,
-                )
+                self._pool = _background_pool()
             else:
                 self._pool = cf.ThreadPoolExecutor(1, thread_name_prefix="retrain")
         self._future = self._pool.submit(self.trainer, job)
@@ -433,13 +455,7 @@ class RetrainQueue:
     # -- the worker -----------------------------------------------------------------------
     def _new_pool(self) -> cf.Executor:
         if self.mode == "process":
-            pool: cf.Executor = cf.ProcessPoolExecutor(
-                1,
-                mp_context=multiprocessing.get_context("spawn"),
-                initializer=_low_priority_worker,
-            )
-            pool.submit(_worker_ready)  # spawns now and imports torch there
-            return pool
+            return _background_pool()
         return cf.ThreadPoolExecutor(1, thread_name_prefix="retrain")
 
     def start(self) -> None:
