@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import functools
 import gc
 import json
 import os
@@ -186,12 +187,18 @@ def main() -> None:
     )
     ap.add_argument("--copy", type=int, help=argparse.SUPPRESS)  # a --pair copy's core
     args = ap.parse_args()
+    once = functools.partial(
+        run_once,
+        str(args.model),
+        args.scenario,
+        args.cranes,
+        args.steps,
+        args.fusion,
+        args.retrainer,
+    )
     if args.copy is not None:
         os.sched_setaffinity(0, {args.copy})
-        f = run_once(
-            str(args.model), args.scenario, args.cranes, args.steps, args.fusion, args.retrainer
-        )
-        print(json.dumps(f), flush=True)
+        print(json.dumps(once()), flush=True)
         return
     ways = ["alone"]
     if args.contend:
@@ -204,16 +211,7 @@ def main() -> None:
                 results = pair(sys.argv[1:])
             else:
                 with busy_core(way != "alone"):
-                    results = [
-                        run_once(
-                            str(args.model),
-                            args.scenario,
-                            args.cranes,
-                            args.steps,
-                            args.fusion,
-                            args.retrainer,
-                        )
-                    ]
+                    results = [once()]
             for f in results:
                 core = f["total_us_per_datagram"] * 1e-6 * args.cranes * 100.0
                 print(
