@@ -89,6 +89,38 @@ def test_batches_of_any_size_round_trip_through_the_multi_row_inserts(tmp_path, 
     assert json.loads(verdicts[1]["reasons"]) == ["r"] and json.loads(verdicts[0]["reasons"]) == []
 
 
+def test_a_fleets_interleaved_batch_lands_whole_each_cranes_rows_in_arrival_order(tmp_path):
+    # the writer groups a batch by crane before inserting: nothing may be lost or reordered
+    # within a crane (the copy to PostgreSQL reads a station's rows in rowid order)
+    path = tmp_path / "f.db"
+    cranes, ticks = (5, 3, 9, 1), 40
+    with SQLiteStore(path, COLS, ("wheel_load_FL",), batch_size=10_000) as store:
+        store.add_samples(
+            SampleRow(c, t, 50.0 + 0.01 * t, 50.0, {"wind_speed": c + t / 100})
+            for t in range(ticks)
+            for c in cranes
+        )
+        store.add_verdicts(
+            VerdictRow(c, 50.0 + 0.02 * t, "SAFE", (), 1, {"wheel_load_FL": -t})
+            for t in range(ticks // 2)
+            for c in cranes
+        )
+        store.flush()
+        assert store.committed["samples"] == len(cranes) * ticks
+    db = sqlite3.connect(path)
+    for c in cranes:
+        rows = db.execute(
+            "SELECT sequence, wind_speed FROM samples WHERE source = ? ORDER BY rowid", (c,)
+        ).fetchall()
+        assert rows == [(t, c + t / 100) for t in range(ticks)]
+        loads = db.execute(
+            "SELECT wheel_load_FL FROM verdicts WHERE source = ? ORDER BY rowid", (c,)
+        ).fetchall()
+        assert loads == [(-t,) for t in range(ticks // 2)]
+    latest = dict(db.execute("SELECT source, time FROM crane_state").fetchall())
+    assert latest == {c: 50.0 + 0.02 * (ticks // 2 - 1) for c in cranes}
+
+
 def test_migrates_a_version_1_file_and_adds_columns(tmp_path):
     path = tmp_path / "old.db"
     db = sqlite3.connect(path)
