@@ -2,7 +2,8 @@
 
 1. Ceiling: the raw asyncio UDP receive rate on this machine (a bare counting protocol).
 2. Load: K cranes at 100 Hz for S seconds against a running service (separate processes):
-   datagrams lost, receipt-to-verdict latency p50/p99, the service's CPU use.
+   datagrams lost, receipt-to-verdict latency p50/p99, the CPU use of the service, its store's
+   writer and the emulator (which shares the cores).
 3. Highest sustainable rate: more cranes until datagrams are lost or p99 exceeds 20 ms.
 4. Fuzz: N malformed datagrams interleaved with a valid stream, with an HMAC key: the service
    must stay up, store every valid sample and count every rejection by reason.
@@ -66,6 +67,33 @@ def descendants(pid: int) -> list[int]:
         out.append(p)
         todo += [c for c, pp in parent.items() if pp == p]
     return out
+
+
+def is_writer(pid: int) -> bool:
+    """Whether ``pid`` is a store's writer process (``python -m cranesense.store.process``)."""
+    try:
+        return b"cranesense.store.process" in Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return False
+
+
+def sending_cpu(proc: subprocess.Popen, period: float = 0.5) -> float:
+    """Share of a core ``proc`` (the emulator) uses from a third to nine tenths of its life,
+    when its start-up (imports, the plant's run) is over and it sends; waits for its end."""
+    marks: list[tuple[float, float]] = []
+    while proc.poll() is None:
+        try:
+            marks.append((time.monotonic(), cpu_seconds(proc.pid)))
+        except OSError:  # it ended between the two calls
+            break
+        time.sleep(period)
+    if len(marks) < 4:
+        return math.nan
+    t0, t1 = marks[0][0], marks[-1][0]
+    mid = [m for m in marks if t0 + (t1 - t0) / 3 <= m[0] <= t0 + 0.9 * (t1 - t0)]
+    if len(mid) < 2:
+        return math.nan
+    return (mid[-1][1] - mid[0][1]) / (mid[-1][0] - mid[0][0])
 
 
 def tree_cpu(pids: list[int]) -> float:
@@ -191,10 +219,12 @@ def load_run(
         scenario = [str(toml)]
     before = health(service.base)
     tree = descendants(service.proc.pid)
+    writer = [p for p in tree if is_writer(p)]
     cpu0, tree0, t0 = cpu_seconds(service.proc.pid), tree_cpu(tree), time.monotonic()
+    writer0 = tree_cpu(writer)
     steal0, total0 = cpu_ticks()
     drops0 = udp_drops()
-    emulator = subprocess.run(
+    emulator = subprocess.Popen(
         [
             *CLI,
             "emulate",
@@ -206,12 +236,15 @@ def load_run(
             "--crane-id",
             str(before["sessions"] * 1000 + 1 if first_id is None else first_id),
         ],
-        capture_output=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
         text=True,
     )
+    used = sending_cpu(emulator)
+    out, err = emulator.communicate()
     if emulator.returncode != 0:
-        raise SystemExit(emulator.stderr)
-    sent = int(emulator.stdout.split("sent ")[1].split()[0])
+        raise SystemExit(err)
+    sent = int(out.split("sent ")[1].split()[0])
     time.sleep(0.5)
     after = health(service.base)
     # what still waits in the socket is late, not lost: read until the count settles
@@ -222,7 +255,7 @@ def load_run(
             break
         after = again
     wall = time.monotonic() - t0
-    tree1 = tree_cpu(tree)
+    tree1, writer1 = tree_cpu(tree), tree_cpu(writer)
     if "latency" not in after:  # a worker pool: the worst of its workers' quantiles
         lat = [w["latency"] for w in after.get("workers", []) if w.get("latency")]
         after["latency"] = {
@@ -248,6 +281,10 @@ def load_run(
         "p99_ms": 1e3 * after["latency"]["p99"],
         "cpu": (cpu_seconds(service.proc.pid) - cpu0) / wall,
         "cpu_tree": (tree1 - tree0) / wall,
+        # the writer with all its threads (its SQLite or PostgreSQL thread does the work)
+        "cpu_writer": (writer1 - writer0) / wall,
+        # the load generator on the same cores, while it sends
+        "cpu_emulator": used,
         "steal": (steal1 - steal0) / max(total1 - total0, 1),
     }
 
@@ -373,8 +410,10 @@ def main() -> None:
                 f"the kernel for a full receive buffer, {r['socket_full']} of them at the "
                 f"service's sockets), latency p50 "
                 f"{r['p50_ms']:.2f} ms, p99 {r['p99_ms']:.2f} ms, service CPU {r['cpu']:.0%} "
-                f"(with its store writer and workers {r['cpu_tree']:.0%}), "
-                f"rejected {r['rejected']}; CPU time stolen by the VM's host {r['steal']:.1%}"
+                f"(with its store writer and workers {r['cpu_tree']:.0%}; of it the writer "
+                f"{r['cpu_writer']:.0%}), the emulator {r['cpu_emulator']:.0%} while it "
+                f"sends, rejected {r['rejected']}; CPU time stolen by the VM's host "
+                f"{r['steal']:.1%}"
             )
             for cranes in (int(c) for c in args.ramp.split(",") if c):
                 r = load_run(service, folder, cranes, 10.0, plant=args.plant)
@@ -383,7 +422,8 @@ def main() -> None:
                     f"ramp: {cranes} cranes ({r['rate']:,.0f}/s): lost {r['lost']} (kernel drops "
                     f"{r['dropped']}, at the service's sockets {r['socket_full']}), p99 "
                     f"{r['p99_ms']:.2f} ms, CPU {r['cpu']:.0%} ({r['cpu_tree']:.0%} with its "
-                    f"children), stolen {r['steal']:.1%} -> "
+                    f"children, the writer {r['cpu_writer']:.0%}), the emulator "
+                    f"{r['cpu_emulator']:.0%}, stolen {r['steal']:.1%} -> "
                     f"{'sustained' if ok else 'NOT sustained'}"
                 )
                 if not ok:
