@@ -21,6 +21,7 @@ import asyncio
 import json
 import math
 import os
+import re
 import socket
 import subprocess
 import sys
@@ -245,6 +246,8 @@ def load_run(
     if emulator.returncode != 0:
         raise SystemExit(err)
     sent = int(out.split("sent ")[1].split()[0])
+    # the plant plays whole moves: its stream may last longer than asked
+    played = float(re.search(r"\(([0-9.]+) s, ", out).group(1))
     time.sleep(0.5)
     after = health(service.base)
     # what still waits in the socket is late, not lost: read until the count settles
@@ -265,7 +268,8 @@ def load_run(
     steal1, total1 = cpu_ticks()
     return {
         "cranes": cranes,
-        "rate": sent / seconds,
+        "rate": sent / played,
+        "seconds": played,
         "sent": sent,
         "lost": sent - (after["accepted"] - before["accepted"]),
         "dropped": udp_drops() - drops0,
@@ -406,7 +410,7 @@ def main() -> None:
             r = load_run(service, folder, args.cranes, args.seconds, plant=args.plant)
             print(
                 f"load: {r['cranes']} cranes at 100 Hz ({r['rate']:,.0f} datagrams/s) for "
-                f"{args.seconds:g} s: {r['lost']} of {r['sent']} lost ({r['dropped']} dropped by "
+                f"{r['seconds']:g} s: {r['lost']} of {r['sent']} lost ({r['dropped']} dropped by "
                 f"the kernel for a full receive buffer, {r['socket_full']} of them at the "
                 f"service's sockets), latency p50 "
                 f"{r['p50_ms']:.2f} ms, p99 {r['p99_ms']:.2f} ms, service CPU {r['cpu']:.0%} "
