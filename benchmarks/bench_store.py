@@ -21,8 +21,11 @@ from cranesense.stream import protocol as proto
 from cranesense.stream.service import VERDICT_COLUMNS
 
 
-def cost(folder: Path, batches: int, indexes: bool) -> tuple[float, float]:
-    """(CPU per row [s], rows per second of wall time) for ``batches`` commits."""
+def cost(
+    folder: Path, batches: int, indexes: bool, tables: tuple[str, ...] = ("samples", "verdicts")
+) -> tuple[float, float]:
+    """(CPU per row [s], rows per second of wall time) for ``batches`` commits of the rows of
+    ``tables``."""
     store = SQLiteStore(folder / "s.db", [c.name for c in proto.CHANNELS], list(VERDICT_COLUMNS))
     try:
         store.flush()
@@ -42,13 +45,14 @@ def cost(folder: Path, batches: int, indexes: bool) -> tuple[float, float]:
                 "verdicts": [VerdictRow(i % 50, t, "SAFE", (), 1, verdict) for i in range(125)],
                 "events": [],
             }
+            batch = {k: v if k in tables else [] for k, v in batch.items()}
             c0 = time.process_time()
             store._commit(batch)
             cpu += time.process_time() - c0
         wall = time.perf_counter() - wall
     finally:
         store.close()
-    rows = batches * 375
+    rows = batches * (250 * ("samples" in tables) + 125 * ("verdicts" in tables))
     return cpu / rows, rows / wall
 
 
@@ -63,6 +67,13 @@ def main() -> None:
         print(
             f"{'with' if indexes else 'without'} the indexes: {1e6 * per_row:.1f} us CPU per row, "
             f"{rate:,.0f} rows/s ({7500 * per_row:.0%} of a core at the 50-crane rate)"
+        )
+    for table, per_second in (("samples", 5000), ("verdicts", 2500)):
+        with tempfile.TemporaryDirectory() as tmp:
+            per_row, rate = cost(Path(tmp), args.batches, True, (table,))
+        print(
+            f"{table} alone, with the indexes: {1e6 * per_row:.1f} us CPU per row "
+            f"({per_second * per_row:.0%} of a core at the 50-crane rate)"
         )
 
 
