@@ -260,6 +260,11 @@ def test_datagrams_the_kernel_dropped_at_a_full_socket_are_counted(tmp_path, cra
         text = generate_latest(service.metrics.registry).decode()
         counted = service.accepted + sum(service.rejections.values())
         dropped = service.dropped["socket_full"]
+        # a second burst that nobody reads before the stop: the stop takes the last count
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        for d in data:
+            sock.sendto(d, service.listen_address)
+        sock.close()
         await service.stop()
         store.close()
         return dropped, counted, text, service.dropped
@@ -268,4 +273,5 @@ def test_datagrams_the_kernel_dropped_at_a_full_socket_are_counted(tmp_path, cra
     assert 0 < dropped < len(data)
     assert counted + dropped == len(data)
     assert f'cranesense_datagrams_dropped_total{{reason="socket_full"}} {float(dropped)!r}' in text
-    assert after == {"socket_full": dropped}  # still readable once the socket is closed
+    # still readable once the socket is closed, the second burst's drops in it
+    assert dropped + len(data) // 2 < after["socket_full"] < dropped + len(data)

@@ -343,6 +343,7 @@ class CraneService:
         """Stop receiving, judge what is pending, and flush the store."""
         if self._sock is not None:
             asyncio.get_running_loop().remove_reader(self._sock.fileno())
+            self.metrics.counts.socket_full()  # a last reading: it stays readable after this
             self._sock.close()
             self._sock = None
         if self._watch is not None:

@@ -538,6 +538,7 @@ class WorkerPool:
             if key[0].endswith(COUNTER_SUFFIXES):
                 self.retired[key] += value
         w.metrics = {}
+        w.health = {}  # the new process's, once it answers; the old one's must not be summed
         wall = time.time()
         w.down_reason = f"worker {w.index} stopped (exit {code}); restarting"
         w.cards = {}
@@ -613,11 +614,23 @@ class WorkerPool:
             except OSError:
                 self.dropped["worker_down"] += 1
 
-    def _socket_full(self) -> int:
+    def _socket_full(self) -> int | None:
         """Datagrams the kernel dropped at the port's sockets, every share or the
-        dispatcher's (counted since they were bound, at start)."""
+        dispatcher's (counted since they were bound, at start); None where it cannot tell."""
         socks = self._steered if self._steered is not None else [self._sock]
-        return sum(receive_drops(s) or 0 for s in socks if s is not None and s.fileno() >= 0)
+        counts = [receive_drops(s) for s in socks if s is not None and s.fileno() >= 0]
+        known = [c for c in counts if c is not None]
+        return sum(known) if known else None
+
+    def _dropped(self, live: list[dict]) -> dict[str, int]:
+        """``/health``'s drops: the pool's own by reason, and the kernel's at every socket
+        (this process's, the workers' own, the retired ones'; left out where none can tell)."""
+        parts = [self._socket_full()]
+        if SOCKET_FULL in self.retired:
+            parts.append(int(self.retired[SOCKET_FULL]))
+        parts += [h["dropped"].get("socket_full") for h in live if "dropped" in h]
+        known = [p for p in parts if p is not None]
+        return {**self.dropped, **({"socket_full": sum(known)} if known else {})}
 
     # -- the workers' state ---------------------------------------------------------------
 
@@ -733,12 +746,7 @@ class WorkerPool:
                 "samples_committed": self.store.committed["samples"],
                 "accepted": sum(h.get("accepted", 0) for h in live),
                 "rejected": dict(rejected),
-                "dropped": {
-                    **self.dropped,
-                    "socket_full": self._socket_full()
-                    + int(self.retired[SOCKET_FULL])
-                    + sum(h.get("dropped", {}).get("socket_full", 0) for h in live),
-                },
+                "dropped": self._dropped(live),
                 "workers": [
                     {
                         "index": w.index,
@@ -774,7 +782,9 @@ class WorkerPool:
             ]
         # the port's sockets are this process's; a worker's own socket (behind a dispatcher)
         # is in its figures, and a dead one's in the retired totals
-        total[SOCKET_FULL] += self._socket_full()
+        own = self._socket_full()
+        if own is not None:
+            total[SOCKET_FULL] += own
         lines = []
         for (name, labels), value in sorted(total.items()):
             label = ",".join(f'{k}="{v}"' for k, v in labels)
