@@ -283,7 +283,10 @@ def load_history(
 
 
 def background_niceness() -> int:
-    """The niceness of a retraining worker: ten above this process's (at most 19)."""
+    """The niceness of a retraining worker: ten above this process's (at most 19; 10 where
+    the system has no niceness to read)."""
+    if not hasattr(os, "getpriority"):
+        return 10
     return min(19, os.getpriority(os.PRIO_PROCESS, 0) + 10)
 
 
@@ -300,8 +303,9 @@ def to_background(pid: int = 0, niceness: int | None = None) -> None:
     left as it was.
     """
     target = background_niceness() if niceness is None else niceness
-    with contextlib.suppress(OSError):  # pragma: no cover - not permitted on some systems
-        os.setpriority(os.PRIO_PROCESS, pid, target)
+    if hasattr(os, "setpriority"):
+        with contextlib.suppress(OSError):  # pragma: no cover - not permitted on some systems
+            os.setpriority(os.PRIO_PROCESS, pid, target)
     if hasattr(os, "SCHED_IDLE"):
         with contextlib.suppress(OSError):  # pragma: no cover - refused by a container's policy
             os.sched_setscheduler(pid, os.SCHED_IDLE, os.sched_param(0))

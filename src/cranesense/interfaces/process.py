@@ -406,7 +406,7 @@ def yield_to_the_service(niceness: int = CHILD_NICENESS) -> None:
     from its socket (the service's sends never wait on it), while a late verdict stays late.
     Raising a priority needs privileges, lowering one does not.
     """
-    with contextlib.suppress(OSError):
+    with contextlib.suppress(OSError, AttributeError):  # AttributeError: no os.nice (Windows)
         os.nice(niceness)
 
 

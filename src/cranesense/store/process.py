@@ -284,7 +284,7 @@ def _child(fd: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     # when the cores are busy the verdict path goes first: rows wait in the socket's buffer
-    with contextlib.suppress(OSError):
+    with contextlib.suppress(OSError, AttributeError):  # AttributeError: no os.nice (Windows)
         os.nice(CHILD_NICENESS)
     conn = Connection(fd)
     try:
