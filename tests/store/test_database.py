@@ -113,6 +113,11 @@ def test_a_fleets_interleaved_batch_lands_whole_each_cranes_rows_in_arrival_orde
             "SELECT sequence, wind_speed FROM samples WHERE source = ? ORDER BY rowid", (c,)
         ).fetchall()
         assert rows == [(t, c + t / 100) for t in range(ticks)]
+        # one batch, one commit: the crane's rows went in one after the other
+        first, last = db.execute(
+            "SELECT min(rowid), max(rowid) FROM samples WHERE source = ?", (c,)
+        ).fetchone()
+        assert last - first + 1 == ticks
         loads = db.execute(
             "SELECT wheel_load_FL FROM verdicts WHERE source = ? ORDER BY rowid", (c,)
         ).fetchall()
