@@ -2,8 +2,8 @@
 
 1. Ceiling: the raw asyncio UDP receive rate on this machine (a bare counting protocol).
 2. Load: K cranes at 100 Hz for S seconds against a running service (separate processes):
-   datagrams lost, receipt-to-verdict latency p50/p99, the CPU use of the service, its store's
-   writer and the emulator (which shares the cores).
+   datagrams lost, receipt-to-verdict latency p50/p99, the service's CPU use over the run and,
+   while the stream flows, with its store's writer and the emulator (which shares the cores).
 3. Highest sustainable rate: more cranes until datagrams are lost or p99 exceeds 20 ms.
 4. Fuzz: N malformed datagrams interleaved with a valid stream, with an HMAC key: the service
    must stay up, store every valid sample and count every rejection by reason.
@@ -78,23 +78,36 @@ def is_writer(pid: int) -> bool:
         return False
 
 
-def sending_cpu(proc: subprocess.Popen, period: float = 0.5) -> float:
-    """Share of a core ``proc`` (the emulator) uses from a third to nine tenths of its life,
-    when its start-up (imports, the plant's run) is over and it sends; waits for its end."""
-    marks: list[tuple[float, float]] = []
+def sending_cpu(
+    proc: subprocess.Popen, base: str, tree: list[int], writer: list[int], period: float = 0.5
+) -> dict[str, float]:
+    """Shares of a core while the emulator ``proc`` sends: the service with its children
+    (``tree``), its writer and the emulator, over one window, from a second after the service
+    first counts the stream (the emulator's start-up, its imports and the plant's run, left
+    out) to nine tenths of the way to its end; waits for the emulator's end."""
+    first = health(base)["accepted"]
+    marks: list[tuple[float, float, float, float]] = []
+    started: float | None = None
     while proc.poll() is None:
         try:
-            marks.append((time.monotonic(), cpu_seconds(proc.pid)))
+            now = (time.monotonic(), tree_cpu(tree), tree_cpu(writer), cpu_seconds(proc.pid))
         except OSError:  # it ended between the two calls
             break
+        if started is None and health(base)["accepted"] > first:
+            started = now[0]
+        marks.append(now)
         time.sleep(period)
-    if len(marks) < 4:
-        return math.nan
-    t0, t1 = marks[0][0], marks[-1][0]
-    mid = [m for m in marks if t0 + (t1 - t0) / 3 <= m[0] <= t0 + 0.9 * (t1 - t0)]
+    out = {"tree": math.nan, "writer": math.nan, "emulator": math.nan}
+    if started is None or not marks:
+        return out
+    end = started + 0.9 * (marks[-1][0] - started)
+    mid = [m for m in marks if started + 1.0 <= m[0] <= end]
     if len(mid) < 2:
-        return math.nan
-    return (mid[-1][1] - mid[0][1]) / (mid[-1][0] - mid[0][0])
+        return out
+    span = mid[-1][0] - mid[0][0]
+    for k, name in enumerate(("tree", "writer", "emulator"), 1):
+        out[name] = (mid[-1][k] - mid[0][k]) / span
+    return out
 
 
 def tree_cpu(pids: list[int]) -> float:
@@ -222,7 +235,6 @@ def load_run(
     tree = descendants(service.proc.pid)
     writer = [p for p in tree if is_writer(p)]
     cpu0, tree0, t0 = cpu_seconds(service.proc.pid), tree_cpu(tree), time.monotonic()
-    writer0 = tree_cpu(writer)
     steal0, total0 = cpu_ticks()
     drops0 = udp_drops()
     emulator = subprocess.Popen(
@@ -241,13 +253,18 @@ def load_run(
         stderr=subprocess.PIPE,
         text=True,
     )
-    used = sending_cpu(emulator)
+    used = sending_cpu(emulator, service.base, tree, writer)
     out, err = emulator.communicate()
     if emulator.returncode != 0:
         raise SystemExit(err)
     sent = int(out.split("sent ")[1].split()[0])
-    # the plant plays whole moves: its stream may last longer than asked
-    played = float(re.search(r"\(([0-9.]+) s, ", out).group(1))
+    # the plant plays whole moves: its stream may last longer than asked, and an emulator
+    # that falls behind offers less than its stream's rate
+    stream = re.search(r"\(([0-9.]+) s, ", out)
+    took = re.search(r"datagrams in ([0-9.]+) s", out)
+    if stream is None or took is None:
+        raise SystemExit(f"the emulator's output is not understood: {out!r}")
+    played = max(float(stream.group(1)), float(took.group(1)))
     time.sleep(0.5)
     after = health(service.base)
     # what still waits in the socket is late, not lost: read until the count settles
@@ -258,7 +275,7 @@ def load_run(
             break
         after = again
     wall = time.monotonic() - t0
-    tree1, writer1 = tree_cpu(tree), tree_cpu(writer)
+    tree1 = tree_cpu(tree)
     if "latency" not in after:  # a worker pool: the worst of its workers' quantiles
         lat = [w["latency"] for w in after.get("workers", []) if w.get("latency")]
         after["latency"] = {
@@ -285,10 +302,11 @@ def load_run(
         "p99_ms": 1e3 * after["latency"]["p99"],
         "cpu": (cpu_seconds(service.proc.pid) - cpu0) / wall,
         "cpu_tree": (tree1 - tree0) / wall,
-        # the writer with all its threads (its SQLite or PostgreSQL thread does the work)
-        "cpu_writer": (writer1 - writer0) / wall,
-        # the load generator on the same cores, while it sends
-        "cpu_emulator": used,
+        # while the stream flows: the service's tree, its writer with all its threads (its
+        # SQLite or PostgreSQL thread does the work), the load generator on the same cores
+        "cpu_sending": used["tree"],
+        "cpu_writer": used["writer"],
+        "cpu_emulator": used["emulator"],
         "steal": (steal1 - steal0) / max(total1 - total0, 1),
     }
 
@@ -414,10 +432,10 @@ def main() -> None:
                 f"the kernel for a full receive buffer, {r['socket_full']} of them at the "
                 f"service's sockets), latency p50 "
                 f"{r['p50_ms']:.2f} ms, p99 {r['p99_ms']:.2f} ms, service CPU {r['cpu']:.0%} "
-                f"(with its store writer and workers {r['cpu_tree']:.0%}; of it the writer "
-                f"{r['cpu_writer']:.0%}), the emulator {r['cpu_emulator']:.0%} while it "
-                f"sends, rejected {r['rejected']}; CPU time stolen by the VM's host "
-                f"{r['steal']:.1%}"
+                f"(with its store writer and workers {r['cpu_tree']:.0%}; while the stream "
+                f"flows {r['cpu_sending']:.0%}, of it the writer {r['cpu_writer']:.0%}, and the "
+                f"emulator {r['cpu_emulator']:.0%}), rejected {r['rejected']}; CPU time stolen "
+                f"by the VM's host {r['steal']:.1%}"
             )
             for cranes in (int(c) for c in args.ramp.split(",") if c):
                 r = load_run(service, folder, cranes, 10.0, plant=args.plant)
@@ -426,8 +444,9 @@ def main() -> None:
                     f"ramp: {cranes} cranes ({r['rate']:,.0f}/s): lost {r['lost']} (kernel drops "
                     f"{r['dropped']}, at the service's sockets {r['socket_full']}), p99 "
                     f"{r['p99_ms']:.2f} ms, CPU {r['cpu']:.0%} ({r['cpu_tree']:.0%} with its "
-                    f"children, the writer {r['cpu_writer']:.0%}), the emulator "
-                    f"{r['cpu_emulator']:.0%}, stolen {r['steal']:.1%} -> "
+                    f"children; while the stream flows {r['cpu_sending']:.0%}, the writer "
+                    f"{r['cpu_writer']:.0%}, the emulator {r['cpu_emulator']:.0%}), stolen "
+                    f"{r['steal']:.1%} -> "
                     f"{'sustained' if ok else 'NOT sustained'}"
                 )
                 if not ok:
