@@ -101,6 +101,8 @@ def test_kill_minus_9_of_a_worker_under_load_unknown_restarted_nothing_committed
         until(lambda: judged([1, 2, 3, 4]), 90, "every crane judged")
         victim = json.loads(get(base + "/health"))["workers"][0]
         assert victim["cranes"] == [2, 4]
+        # seconds of data in the victim's counters before it dies
+        until(lambda: json.loads(get(base + "/health"))["accepted"] > 2000, 30, "data flowing")
         before = committed(base)
         os.kill(victim["pid"], signal.SIGKILL)
         killed = time.monotonic()
@@ -122,6 +124,12 @@ def test_kill_minus_9_of_a_worker_under_load_unknown_restarted_nothing_committed
         )
         assert restarted[0]["pid"] != victim["pid"]
         until(lambda: judged([2, 4]), 30, "its cranes judged again")
+        # /health counts since the start as /metrics does, the dead worker's count kept: the
+        # two read a moment apart differ by less than half a second of the load (400 a second)
+        health = json.loads(get(base + "/health"))["accepted"]
+        metrics = get(base + "/metrics")
+        counted = float(re.search(r"^cranesense_datagrams_accepted_total (\S+)$", metrics, re.M)[1])
+        assert abs(health - counted) < 200, (health, counted)
     finally:
         load.kill()
         load.wait(10)

@@ -91,6 +91,10 @@ log = logging.getLogger(__name__)
 COUNTER_SUFFIXES = ("_total", "_bucket", "_sum", "_count")
 SOCKET_FULL = ("cranesense_datagrams_dropped_total", (("reason", "socket_full"),))
 """The metric key of the datagrams the kernel dropped, a socket's buffer full."""
+ACCEPTED = ("cranesense_datagrams_accepted_total", ())
+"""The metric key of the accepted datagrams."""
+REJECTED = "cranesense_datagrams_rejected_total"
+"""The metric name of the rejected datagrams (one key per ``reason`` label)."""
 
 
 def default_workers(cores: int | None = None) -> int:
@@ -732,7 +736,12 @@ class WorkerPool:
     async def _health(self, request: web.Request) -> web.Response:
         await asyncio.gather(*(self._refresh(w, "/health") for w in self.workers))
         live = [w.health for w in self.workers if w.alive and w.health]
+        # since the start, as /metrics: a restarted worker's earlier counts are the retired
+        # ones (as of the last once-a-second poll before it died)
         rejected: dict[str, int] = defaultdict(int)
+        for (name, labels), value in self.retired.items():
+            if name == REJECTED:
+                rejected[dict(labels).get("reason", "")] += int(value)
         for h in live:
             for k, v in h.get("rejected", {}).items():
                 rejected[k] += v
@@ -744,7 +753,8 @@ class WorkerPool:
                 "sessions": sum(len(w.cards) for w in self.workers),
                 "model_version": self.model_version,
                 "samples_committed": self.store.committed["samples"],
-                "accepted": sum(h.get("accepted", 0) for h in live),
+                "accepted": int(self.retired.get(ACCEPTED, 0))
+                + sum(h.get("accepted", 0) for h in live),
                 "rejected": dict(rejected),
                 "dropped": self._dropped(live),
                 "workers": [
