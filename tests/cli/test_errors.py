@@ -164,3 +164,45 @@ def test_real_process_prints_one_line_and_no_traceback(cranesense_exe, tmp_path)
     assert lines[0].startswith("error: ") and "wind.turbulence" in lines[0] and "gusty" in lines[0]
     assert "Traceback" not in proc.stderr
     assert list(tmp_path.iterdir()) == [path]
+
+
+@pytest.mark.parametrize(
+    "args, needles",
+    [
+        (["emulate", "calm", "--rate", "nan"], ["--rate nan"]),
+        (["emulate", "calm", "--rate", "inf"], ["--rate inf"]),
+        (["emulate", "plant", "--model-rate", "0"], ["--model-rate 0"]),
+        (["emulate", "calm", "--speed", "nan"], ["--speed", "'nan'"]),
+        (["serve", "--model", "gaps", "--rate", "nan"], ["--rate nan"]),
+        (["serve", "--model", "gaps", "--stale-periods", "inf"], ["--stale-periods inf"]),
+        (["train", "DATASET", "--out", "m", "--lr", "-1"], ["--lr -1"]),
+        (["train", "DATASET", "--out", "m", "--lr", "nan"], ["--lr nan"]),
+        (["train", "DATASET", "--out", "m", "--max-time", "0"], ["--max-time 0"]),
+    ],
+)
+def test_numbers_that_are_not_finite_or_positive_are_refused(runner, tmp_path, args, needles):
+    args = [str(tmp_path / a) if a in ("DATASET", "m") else a for a in args]
+    _check_one_line(runner.invoke(app, args), *needles)
+
+
+def test_a_binary_file_where_a_toml_file_goes_is_named(runner, tmp_path):
+    garbage = tmp_path / "garbage.toml"
+    garbage.write_bytes(bytes(range(128, 256)) * 3)
+    _check_one_line(runner.invoke(app, ["simulate", str(garbage)]), "garbage.toml", "UTF-8")
+    line = _check_one_line(
+        runner.invoke(app, ["simulate", "calm", "--crane", str(garbage)]), "garbage.toml"
+    )
+    assert "not a text file" in line
+
+
+def test_an_output_path_that_is_a_folder_or_under_a_file_is_named(runner, tmp_path):
+    folder = tmp_path / "figures"
+    folder.mkdir()
+    plain = tmp_path / "plain"
+    plain.write_text("")
+    base = ["stability", "--load", "20t"]
+    _check_one_line(runner.invoke(app, [*base, "--out", str(folder)]), "figures", "directory")
+    _check_one_line(
+        runner.invoke(app, [*base, "--out", str(plain / "x.png")]), "plain", "not a folder"
+    )
+    assert plain.read_text() == "" and list(folder.iterdir()) == []

@@ -15,6 +15,7 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import NameOID
 
+from cranesense.interfaces.http_auth import TokenError, load_tokens
 from cranesense.interfaces.users import Users, UsersError, add_user, parse
 from tests.cli.test_serve import CLI, free_port
 
@@ -119,6 +120,15 @@ def test_users_file_holds_salted_hashes_only(tmp_path):
     f.write_text("alice:plaintext\n")
     with pytest.raises(UsersError, match="line 1"):
         Users.load(f)
+    f.write_bytes(bytes(range(128, 256)))  # not a text file: one line naming it, no traceback
+    with pytest.raises(UsersError, match="not a text file"):
+        Users.load(f)
+    with pytest.raises(UsersError, match="not a text file"):
+        add_user(f, "carol", "pw three")
+    tokens = tmp_path / "tokens"
+    tokens.write_bytes(bytes(range(128, 256)))
+    with pytest.raises(TokenError, match=r"--http-tokens .*not a text file"):
+        load_tokens(tokens)
 
 
 def test_interface_options_are_one_line_errors(tmp_path, cli_error):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import math
 import time
 from pathlib import Path
 from typing import Annotated
@@ -70,16 +71,18 @@ def emulate(
     datagrams."""
     target = parse_address(to, "--to")
     key = read_key(key_file)
-    if rate <= 0 or cranes < 1 or crane_id < 0:
+    if not (math.isfinite(rate) and rate > 0) or cranes < 1 or crane_id < 0:
         fail(f"--rate {rate} / --cranes {cranes} / --crane-id {crane_id}: must be positive")
+    if not (math.isfinite(model_rate) and model_rate > 0):
+        fail(f"--model-rate {model_rate}: must be a positive rate [Hz]")
     factor = {"realtime": 1.0, "max": None}.get(speed, speed)
     if isinstance(factor, str):
         try:
             factor = float(factor)
         except ValueError:
             fail(f"--speed = {speed!r}: expected realtime, max or a number")
-        if factor <= 0:
-            fail(f"--speed = {speed!r}: must be positive")
+        if not (math.isfinite(factor) and factor > 0):
+            fail(f"--speed = {speed!r}: must be a positive number")
     try:
         faults = Faults.parse(fault or [])
     except ValueError as exc:

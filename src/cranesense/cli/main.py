@@ -30,6 +30,9 @@ from cranesense.cli import fusion_eval as fusion_eval_cli
 from cranesense.cli import store as store_cli
 from cranesense.cli._common import USAGE_ERROR, print_error
 
+PATH_MISTAKES = (IsADirectoryError, NotADirectoryError, FileExistsError, PermissionError)
+"""Errors that a command's file or folder argument causes, shown as one line."""
+
 
 class OneLineErrors(TyperGroup):
     """Typer's command group, with usage errors as one ``error:`` line (exit code 2).
@@ -61,6 +64,12 @@ class OneLineErrors(TyperGroup):
         except typer.Abort:
             print_error("aborted")
             sys.exit(1)
+        except PATH_MISTAKES as exc:
+            # an output path the user named: a folder where a file goes, a file where a folder
+            # goes, or one not writable (the target, not the temporary file beside it)
+            why = "exists and is not a folder" if isinstance(exc, FileExistsError) else exc.strerror
+            print_error(f"{exc.filename2 or exc.filename}: {why}")
+            sys.exit(USAGE_ERROR)
         sys.exit(rv if isinstance(rv, int) else 0)
 
 

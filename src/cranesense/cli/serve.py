@@ -320,8 +320,10 @@ def serve(
         )
     elif mqtt_credentials or mqtt_node or mqtt_ca:
         fail("--mqtt-credentials, --mqtt-node and --mqtt-ca need --mqtt")
-    if rate <= 0 or stale_periods <= 0:
-        fail(f"--rate {rate} and --stale-periods {stale_periods} must be positive")
+    if not (
+        math.isfinite(rate) and rate > 0 and math.isfinite(stale_periods) and stale_periods > 0
+    ):
+        fail(f"--rate {rate} and --stale-periods {stale_periods} must be positive numbers")
     if workers < 0:
         fail(f"--workers {workers}: must be 0 (one per core) or more")
     if steering is not None and steering not in STEERING:

@@ -144,6 +144,9 @@ def train(
         save_model,
     )
 
+    for flag, value in (("--lr", learning_rate), ("--max-time", max_time)):
+        if value is not None and not (math.isfinite(value) and value > 0):
+            fail(f"{flag} {value}: must be a positive number")
     cons = console()
     model = SurrogateRegressor(
         preset=preset,

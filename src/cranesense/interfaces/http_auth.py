@@ -29,6 +29,8 @@ def load_tokens(path: Path) -> frozenset[bytes]:
         lines = path.read_text().splitlines()
     except OSError as exc:
         raise TokenError(f"--http-tokens {path}: {exc.strerror or exc}") from None
+    except UnicodeDecodeError:
+        raise TokenError(f"--http-tokens {path}: not a text file of tokens") from None
     tokens = [t.strip() for t in lines if t.strip() and not t.strip().startswith("#")]
     if not tokens:
         raise TokenError(f"--http-tokens {path}: no token in the file")

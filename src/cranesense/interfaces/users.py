@@ -65,6 +65,8 @@ class Users:
             text = path.read_text()
         except OSError as exc:
             raise UsersError(f"{path}: {exc.strerror or exc}") from None
+        except UnicodeDecodeError:
+            raise UsersError(f"{path}: not a text file of users") from None
         return cls(parse(text, path))
 
     def check(self, name: str | None, password: str | None) -> bool:
@@ -94,7 +96,7 @@ def add_user(path: Path, name: str, password: str) -> bool:
         raise UsersError(f"user name {name!r}: use 1-64 letters, digits or _ . @ -")
     if not password:
         raise UsersError("the password is empty")
-    users = parse(path.read_text(), path) if path.exists() else {}
+    users = Users.load(path).hashes if path.exists() else {}
     new = name not in users
     users[name] = hash_password(password)
     body = "".join(f"{n}:{h}\n" for n, h in users.items())

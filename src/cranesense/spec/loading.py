@@ -60,6 +60,8 @@ def read_toml(path: Path) -> dict[str, Any]:
         raise SpecError(f"{path}: is a directory, not a TOML file") from None
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(f"{path}: not valid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise SpecError(f"{path}: not a text file (TOML is UTF-8; byte {exc.start})") from None
 
 
 def unwrap_values(
