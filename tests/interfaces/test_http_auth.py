@@ -156,7 +156,11 @@ def test_interface_options_are_one_line_errors(tmp_path, cli_error):
         ],
         ["--mqtt", "mqtt://127.0.0.1:1883", "--mqtt-credentials", str(tmp_path / "creds")],
         ["--mqtt", "mqtt://127.0.0.1:1883", "--mqtt-node", "a/b"],
+        ["--mqtt", "mqtt://127.0.0.1:99999"],
+        ["--opcua", "opc.tcp://127.0.0.1:99999", "--opcua-users", str(users)],
     ):
         line = cli_error([*base, *args])
         assert args[0] in line or args[-2] in line, (args, line)
         assert "--opcua-deadband" not in args or "--opcua-deadband -1" in line, line
+        if ":99999" in " ".join(args):
+            assert f"{args[0]} {args[1]!r}: the port must be 0-65535" in line, line

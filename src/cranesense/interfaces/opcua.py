@@ -186,9 +186,13 @@ class OpcUaConfig:
 def parse_url(url: str) -> tuple[str, int]:
     """``opc.tcp://HOST:PORT`` -> (host, port); a ValueError says what is wrong."""
     u = urlparse(url)
-    if u.scheme != "opc.tcp" or not u.hostname or u.port is None:
+    try:
+        port = u.port
+    except ValueError:  # urllib's "Port out of range 0-65535" names no URL
+        raise ValueError(f"{url!r}: the port must be 0-65535") from None
+    if u.scheme != "opc.tcp" or not u.hostname or port is None:
         raise ValueError(f"{url!r}: expected opc.tcp://HOST:PORT, e.g. opc.tcp://127.0.0.1:4840")
-    return u.hostname, u.port
+    return u.hostname, port
 
 
 class OpcUaServer(ThreadedPublisher):

@@ -141,7 +141,11 @@ def parse_url(url: str) -> tuple[str, int, bool]:
     if u.scheme not in ("mqtt", "mqtts") or not u.hostname:
         raise ValueError(f"{url!r}: expected mqtt://HOST:PORT or mqtts://HOST:PORT")
     tls = u.scheme == "mqtts"
-    return u.hostname, u.port or (8883 if tls else 1883), tls
+    try:
+        port = u.port
+    except ValueError:  # urllib's "Port out of range 0-65535" names no URL
+        raise ValueError(f"{url!r}: the port must be 0-65535") from None
+    return u.hostname, port or (8883 if tls else 1883), tls
 
 
 def read_credentials(path: Path) -> tuple[str, str]:
