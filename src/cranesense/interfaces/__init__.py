@@ -16,6 +16,7 @@ import asyncio
 import concurrent.futures
 import threading
 from typing import Protocol
+from urllib.parse import ParseResult
 
 SEVERITY = {"SAFE": 0, "WARNING": 1, "DANGER": 2, "UNKNOWN": 3}
 """Verdicts by severity; UNKNOWN ranks above DANGER (never read a crane without data as safe)."""
@@ -23,6 +24,15 @@ SEVERITY = {"SAFE": 0, "WARNING": 1, "DANGER": 2, "UNKNOWN": 3}
 
 class PublisherError(RuntimeError):
     """A publisher could not start (a one-line message for the user)."""
+
+
+def url_port(url: str, parsed: ParseResult) -> int | None:
+    """The port of ``parsed`` (``urlparse(url)``), None if it names none; a ValueError naming
+    ``url`` if it is out of range (urllib's own names no URL)."""
+    try:
+        return parsed.port
+    except ValueError:
+        raise ValueError(f"{url!r}: the port must be 0-65535") from None
 
 
 class VerdictSink(Protocol):

@@ -39,7 +39,7 @@ from importlib import resources
 from pathlib import Path
 from urllib.parse import urlparse
 
-from cranesense.interfaces import PublisherError, ThreadedPublisher
+from cranesense.interfaces import PublisherError, ThreadedPublisher, url_port
 from cranesense.interfaces.users import Users
 
 log = logging.getLogger("cranesense.opcua")
@@ -186,10 +186,7 @@ class OpcUaConfig:
 def parse_url(url: str) -> tuple[str, int]:
     """``opc.tcp://HOST:PORT`` -> (host, port); a ValueError says what is wrong."""
     u = urlparse(url)
-    try:
-        port = u.port
-    except ValueError:  # urllib's "Port out of range 0-65535" names no URL
-        raise ValueError(f"{url!r}: the port must be 0-65535") from None
+    port = url_port(url, u)
     if u.scheme != "opc.tcp" or not u.hostname or port is None:
         raise ValueError(f"{url!r}: expected opc.tcp://HOST:PORT, e.g. opc.tcp://127.0.0.1:4840")
     return u.hostname, port

@@ -43,7 +43,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import urlparse
 
-from cranesense.interfaces import PublisherError, ThreadedPublisher
+from cranesense.interfaces import PublisherError, ThreadedPublisher, url_port
 from cranesense.interfaces.proto import sparkplug_b_pb2 as pb
 
 log = logging.getLogger("cranesense.sparkplug")
@@ -141,11 +141,7 @@ def parse_url(url: str) -> tuple[str, int, bool]:
     if u.scheme not in ("mqtt", "mqtts") or not u.hostname:
         raise ValueError(f"{url!r}: expected mqtt://HOST:PORT or mqtts://HOST:PORT")
     tls = u.scheme == "mqtts"
-    try:
-        port = u.port
-    except ValueError:  # urllib's "Port out of range 0-65535" names no URL
-        raise ValueError(f"{url!r}: the port must be 0-65535") from None
-    return u.hostname, port or (8883 if tls else 1883), tls
+    return u.hostname, url_port(url, u) or (8883 if tls else 1883), tls
 
 
 def read_credentials(path: Path) -> tuple[str, str]:
