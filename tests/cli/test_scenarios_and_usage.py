@@ -48,3 +48,20 @@ def test_usage_mistakes_are_one_line(runner, args, needle):
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and needle in lines[0]
     assert result.stdout == ""
+
+
+@pytest.mark.parametrize(
+    ("args", "units"),
+    [
+        (["advise", "--help"], ["Mean wind speed [m/s]", "Wind direction [deg from +x]"]),
+        (["emulate", "--help"], ["time the faults appear [s]"]),
+        (["serve", "--help"], ["Sensor rate per crane [Hz]"]),
+    ],
+)
+def test_help_keeps_the_units_in_brackets(runner, args, units):
+    # Rich markup would read "[m/s]" or "[s]" as a style tag and print nothing for it
+    result = runner.invoke(app, args, env={"COLUMNS": "300"})
+    assert result.exit_code == 0, result.output
+    flat = " ".join(result.stdout.replace("│", " ").split())
+    for text in units:
+        assert text in flat

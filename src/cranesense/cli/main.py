@@ -7,6 +7,8 @@ from collections.abc import Sequence
 from typing import Any
 
 import typer
+from rich.markup import escape
+from typer._click.core import Command
 from typer._click.exceptions import ClickException, UsageError  # typer 0.29 vendors click
 from typer.core import TyperGroup
 
@@ -49,6 +51,7 @@ class OneLineErrors(TyperGroup):
         **extra: Any,
     ) -> Any:
         args = list(sys.argv[1:] if args is None else args) or ["--help"]
+        _literal_help(self)
         if not standalone_mode:
             return super().main(args, prog_name, complete_var, False, **extra)
         try:
@@ -71,6 +74,25 @@ class OneLineErrors(TyperGroup):
             print_error(f"{exc.filename2 or exc.filename}: {why}")
             sys.exit(USAGE_ERROR)
         sys.exit(rv if isinstance(rv, int) else 0)
+
+
+def _literal_help(command: Command) -> None:
+    """Escape Rich markup in the help of ``command`` and all below it, once.
+
+    Typer reads help as Rich markup, which takes the units in brackets ("[m/s]", "[s]") for
+    style tags and drops them.
+    """
+    if getattr(command, "_literal", False):
+        return
+    command._literal = True  # type: ignore[attr-defined]
+    for attr in ("help", "short_help"):
+        if getattr(command, attr, None):
+            setattr(command, attr, escape(getattr(command, attr)))
+    for param in command.params:
+        if getattr(param, "help", None):
+            param.help = escape(param.help)  # type: ignore[attr-defined]
+    for sub in getattr(command, "commands", {}).values():
+        _literal_help(sub)
 
 
 app = typer.Typer(
