@@ -117,6 +117,15 @@ BAD = {
     "no workers": (["lhs", "--runs", "4", "--workers", "0"], "--workers 0"),
     "unknown model": (["lhs", "--runs", "4", "--model", "rigid"], "unknown model"),
     "bad turbulence": (["lhs", "--runs", "4", "--turbulence", "gusty"], "wind.turbulence"),
+    "scheduler without a port": (
+        ["lhs", "--runs", "4", "--scheduler", "localhost"],
+        "--scheduler localhost: give an address like tcp://host:8786",
+    ),
+    "scheduler port out of range": (
+        ["lhs", "--runs", "4", "--scheduler", "tcp://127.0.0.1:99999"],
+        "--scheduler tcp://127.0.0.1:99999",
+    ),
+    "scheduler scheme": (["lhs", "--runs", "4", "--scheduler", "udp://h:1"], "udp://h:1"),
 }
 
 

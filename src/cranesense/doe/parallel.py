@@ -180,13 +180,28 @@ class DaskCluster:
             self._client.cancel([f for f in futures if not f.done()])
 
 
+def _check_scheduler(address: str) -> None:
+    """Refuse an address Dask cannot dial, before its client tries (and hangs on closing)."""
+    from distributed.comm.addressing import parse_address, parse_host_port
+
+    hint = "give an address like tcp://host:8786"
+    if not address.strip():
+        raise DesignError(f"--scheduler: {hint}")
+    try:
+        scheme, location = parse_address(address)
+        host, port = parse_host_port(location)
+    except ValueError:
+        raise DesignError(f"--scheduler {address}: {hint}") from None
+    if scheme not in ("tcp", "tls") or not host or not 0 < port < 65536:
+        raise DesignError(f"--scheduler {address}: {hint}")
+
+
 def make_executor(
     workers: int | None = None, scheduler: str | None = None, timeout: float = 10.0
 ) -> Executor:
     """The executor for ``--workers`` / ``--scheduler`` (``workers`` default: all cores)."""
     if scheduler is not None:
-        if not scheduler.strip():
-            raise DesignError("--scheduler: give an address like tcp://host:8786")
+        _check_scheduler(scheduler)
         return DaskCluster(scheduler, timeout)
     n = cpu_count() if workers is None else workers
     if n < 1:
