@@ -206,3 +206,27 @@ def test_an_output_path_that_is_a_folder_or_under_a_file_is_named(runner, tmp_pa
         runner.invoke(app, [*base, "--out", str(plain / "x.png")]), "plain", "not a folder"
     )
     assert plain.read_text() == "" and list(folder.iterdir()) == []
+
+
+def test_serve_names_a_bad_data_dir_ca_file_or_model_path(runner, tmp_path):
+    plain = tmp_path / "plain"
+    plain.write_text("")
+    not_pem = tmp_path / "ca.pem"
+    not_pem.write_text("not a certificate\n")
+    base = ["serve", "--model", "gaps", "--db", str(tmp_path / "s.db"), "--http", "127.0.0.1:0"]
+    tls = [*base, "--mqtt", "mqtts://127.0.0.1:8883"]
+    cases = [
+        ([*tls, "--mqtt-ca", str(tmp_path / "nosuch.pem")], ["--mqtt-ca", "No such file"]),
+        ([*tls, "--mqtt-ca", str(not_pem)], ["--mqtt-ca", "no PEM CA certificate"]),
+        ([*tls, "--mqtt-ca", str(tmp_path)], ["--mqtt-ca", "directory"]),
+        (
+            [*base, "--mqtt", "mqtt://127.0.0.1:1883", "--mqtt-ca", str(not_pem)],
+            ["--mqtt-ca", "only for an mqtts:// broker"],
+        ),
+        ([*tls, "--data-dir", str(plain)], ["--data-dir", "not a folder"]),
+        ([*tls, "--data-dir", str(plain / "sub")], ["--data-dir", "Not a directory"]),
+        (["serve", "--model", str(plain)], ["plain", "a file, not a model folder"]),
+    ]
+    for args, needles in cases:
+        _check_one_line(runner.invoke(app, args), *needles)
+    assert plain.read_text() == "" and not (tmp_path / "s.db").exists()

@@ -10,6 +10,7 @@ import logging
 import math
 import signal
 import socket
+import ssl
 from pathlib import Path
 from typing import Annotated
 
@@ -285,6 +286,8 @@ def serve(
     if publish_rate <= 0 or mqtt_buffer < 1:
         fail(f"--publish-rate {publish_rate} and --mqtt-buffer {mqtt_buffer} must be positive")
     sinks: list[VerdictSink] = []
+    if opcua is not None or mqtt is not None:
+        _make_data_dir(data_dir)
     if opcua is not None:
         sinks.append(
             _opcua(
@@ -516,10 +519,33 @@ def _opcua(url, users, trust, cert, key, insecure, data_dir, rate, crane, deadba
     )
 
 
+def _make_data_dir(data_dir: Path) -> None:
+    """Make ``--data-dir`` now, so that a path that cannot be a folder is named at once."""
+    try:
+        data_dir.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        fail(f"--data-dir {data_dir}: exists and is not a folder")
+    except OSError as exc:
+        fail(f"--data-dir {data_dir}: {exc.strerror or exc}")
+
+
+def _check_ca(ca: Path, tls: bool) -> None:
+    """``--mqtt-ca`` must be PEM certificates that TLS can load, for an mqtts:// broker."""
+    if not tls:
+        fail(f"--mqtt-ca {ca}: only for an mqtts:// broker")
+    try:
+        ssl.create_default_context(cafile=str(ca))
+    except ssl.SSLError:  # before OSError, its base
+        fail(f"--mqtt-ca {ca}: no PEM CA certificate in the file")
+    except OSError as exc:  # missing, a folder, not readable
+        fail(f"--mqtt-ca {ca}: {exc.strerror or exc}")
+
+
 def _sparkplug(url, credentials, group, node, ca, buffer, data_dir, rate) -> VerdictSink:
     from cranesense.interfaces.sparkplug import (
         SparkplugConfig,
         SparkplugNode,
+        parse_url,
         read_credentials,
     )
 
@@ -530,6 +556,12 @@ def _sparkplug(url, credentials, group, node, ca, buffer, data_dir, rate) -> Ver
         except (OSError, ValueError, IndexError) as exc:
             fail(f"--mqtt-credentials {credentials}: {getattr(exc, 'strerror', None) or exc}")
     node = node or socket.gethostname()
+    if ca is not None:
+        try:
+            tls = parse_url(url)[2]
+        except ValueError as exc:
+            fail(f"--mqtt {exc}")
+        _check_ca(ca, tls)
     try:
         return SparkplugNode(
             SparkplugConfig(url, user, password, group, node, data_dir, ca, rate, buffer)

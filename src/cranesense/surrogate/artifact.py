@@ -142,7 +142,8 @@ def read_meta(path: str | Path) -> dict[str, Any]:
     """``model.json`` of a model folder, checked for kind and format."""
     folder = Path(path)
     if not folder.is_dir():
-        raise ArtifactError(f"{folder}: no such model folder")
+        what = "a file, not a model folder" if folder.exists() else "no such model folder"
+        raise ArtifactError(f"{folder}: {what}")
     try:
         meta = json.loads(_read(folder, "model.json"))
     except ValueError as exc:
