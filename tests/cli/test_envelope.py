@@ -61,7 +61,13 @@ def test_envelope_table(tmp_path):
 
 
 def test_bad_ranges_and_masses_are_one_line_errors(tmp_path):
-    for args in (["--winds", "30:10:3"], ["--torques", "a:b:c"], ["--loads", "20x"]):
+    for args in (
+        ["--winds", "30:10:3"],
+        ["--winds", "-10:10:3"],
+        ["--torques", "a:b:c"],
+        ["--loads", "20x"],
+        ["--loads", "0t,20"],  # 20 t or 20 kg: the unit must be given
+    ):
         result = runner.invoke(app, ["envelope", *args, "--out", str(tmp_path / "x.png")])
         assert result.exit_code == 2
         lines = [line for line in result.stderr.splitlines() if line.strip()]

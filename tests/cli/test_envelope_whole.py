@@ -111,6 +111,7 @@ def test_the_plain_envelope_keeps_its_format(tmp_path):
         ["--criteria", "tipping"],
         ["--criteria", ","],
         ["--load", "20x"],
+        ["--load", "20"],
         ["--torque", "-5"],
         ["--trolley-at", "99"],
     ],

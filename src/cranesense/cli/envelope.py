@@ -40,7 +40,10 @@ def parse_range(text: str, option: str) -> np.ndarray:
 
 
 def parse_mass(text: str, option: str = "--loads") -> float:
-    """A hoisted mass: ``20t``, ``20000kg`` or ``20000`` (kg)."""
+    """A hoisted mass [kg] from ``20t``, ``20000kg`` or ``0``.
+
+    A number other than 0 needs its unit: ``20`` could mean 20 t as well as 20 kg.
+    """
     raw = text.strip().lower()
     try:
         if raw.endswith("kg"):
@@ -49,6 +52,8 @@ def parse_mass(text: str, option: str = "--loads") -> float:
             value = float(raw[:-1]) * 1000.0
         else:
             value = float(raw)
+            if value != 0.0:
+                fail(f"{option} = {text!r}: give the unit, {raw}t or {raw}kg")
     except ValueError:
         fail(f"{option} = {text!r}: expected a mass like 20t or 20000kg")
     if not (math.isfinite(value) and value >= 0):
@@ -161,6 +166,8 @@ def envelope(
         )  # fmt: skip
         return
     wind_grid = parse_range(winds, "--winds")
+    if wind_grid.min() < 0.0:
+        fail(f"--winds = {winds!r}: a mean wind speed must be zero or positive")
     torque_grid = parse_range(torques, "--torques")
     masses = [parse_mass(m) for m in loads.split(",") if m.strip()]
     if not masses:
