@@ -88,6 +88,8 @@ def test_report_and_copy_errors_are_one_line(runner, station_file, pg_url, tmp_p
         (["store", "copy", str(tmp_path / "none.db"), pg_url], "no such database"),
         (["store", "copy", str(station_file), "fleet.db"], "give the fleet database"),
         (["store", "prune", "--db", str(station_file), "--older-than", "soon"], "90d"),
+        (["store", "prune", "--db", str(station_file), "--older-than", "0d"], "every row"),
+        (["store", "prune", "--db", pg_url, "--older-than", "99999999999w"], "before 1970"),
         (["serve", "--model", "gaps", "--db", "postgresql://u:pw@h/db"], "PGPASSFILE"),
         (["serve", "--model", "gaps", "--db", "postgresql://h/db"], "USER@HOST"),
     ]

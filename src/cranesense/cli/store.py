@@ -73,6 +73,10 @@ def prune(
         age = parse_age(older_than)
     except ValueError as exc:
         fail(f"--older-than: {exc}")
+    if age <= 0.0:
+        fail(f"--older-than {older_than}: must be longer than zero (0 would delete every row)")
+    if age > time.time():
+        fail(f"--older-than {older_than}: reaches back before 1970, where no row can be")
     if not is_postgres_url(db) and not Path(db).is_file():
         fail(f"--db {db}: no such database")
     before = time.time() - age
