@@ -79,3 +79,27 @@ def test_report_needs_one_source(runner, tmp_path):
     assert "either RUN.parquet or --db" in result.stderr
     missing = runner.invoke(app, ["report", "--db", str(tmp_path / "none.db"), "--crane", "1"])
     assert missing.exit_code == 2
+
+
+def test_report_refuses_db_options_with_a_run_and_a_file_that_is_no_store(
+    runner, short_run, tmp_path
+):
+    out = tmp_path / "x.html"
+    for extra in (["--crane", "4"], ["--from", "10", "--to", "20"], ["--spec", "hydropower-150t"]):
+        result = runner.invoke(app, ["report", str(short_run), *extra, "--out", str(out)])
+        assert result.exit_code == 2, result.output
+        assert extra[0] in result.stderr and "for --db only" in result.stderr
+    empty = tmp_path / "empty.db"
+    empty.write_bytes(b"")
+    junk = tmp_path / "junk.db"
+    junk.write_bytes(b"not sqlite at all, " * 100)
+    for db, needle in ((empty, "not a cranesense database"), (junk, "not a SQLite database")):
+        result = runner.invoke(app, ["report", "--db", str(db), "--crane", "1", "--out", str(out)])
+        assert result.exit_code == 2, result.output
+        assert needle in result.stderr and result.stderr.count("\n") == 1
+    assert empty.read_bytes() == b""  # opening it did not write a schema into it
+    backwards = runner.invoke(
+        app, ["report", "--db", str(empty), "--crane", "1", "--from", "5", "--to", "1"]
+    )
+    assert backwards.exit_code == 2 and "--from must be before --to" in backwards.stderr
+    assert not out.exists()

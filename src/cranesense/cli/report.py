@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
+import sqlite3
 from pathlib import Path
 from typing import Annotated
 
@@ -18,6 +20,19 @@ from cranesense.spec import WHEELS, load_crane
 from cranesense.store.database import StoreError
 from cranesense.store.open import open_store
 from cranesense.store.postgres import is_postgres_url
+
+
+def _check_cranesense_file(path: Path) -> None:
+    """Refuse a file that holds no cranesense store, before opening it would add the tables."""
+    try:
+        with contextlib.closing(
+            sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True)
+        ) as con:
+            tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master")}
+    except sqlite3.DatabaseError:
+        fail(f"--db {path}: not a SQLite database")
+    if not {"samples", "verdicts"} <= tables:
+        fail(f"--db {path}: not a cranesense database (no samples and verdicts tables)")
 
 
 def stored_channels(
@@ -38,6 +53,8 @@ def stored_channels(
         fail("--db postgresql://... needs --station NAME (the fleet holds many)")
     if not fleet and not Path(db).is_file():
         fail(f"--db {db}: no such database")
+    if not fleet:
+        _check_cranesense_file(Path(db))
     try:
         store = open_store(db, station=station, password_file=password_file, readonly=True)
         try:
@@ -104,6 +121,20 @@ def report(
     """Write the report of a run file, or of one crane's stored data (--db --crane)."""
     if (run is None) == (db is None):
         fail("give either RUN.parquet or --db DB --crane N")
+    if run is not None:
+        given = {
+            "--crane": crane_id is not None,
+            "--from": start != -math.inf,
+            "--to": end != math.inf,
+            "--spec": spec is not None,
+            "--station": station is not None,
+            "--db-password-file": db_password_file is not None,
+        }
+        if any(given.values()):
+            named = ", ".join(k for k, v in given.items() if v)
+            fail(f"{named}: for --db only (a run file holds its crane and its whole run)")
+    if not start < end:
+        fail(f"--from {start:g} --to {end:g}: --from must be before --to")
     if run is not None:
         with user_errors():
             rf = load_run(run)
