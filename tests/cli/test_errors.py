@@ -173,6 +173,10 @@ def test_real_process_prints_one_line_and_no_traceback(cranesense_exe, tmp_path)
         (["emulate", "calm", "--rate", "inf"], ["--rate inf"]),
         (["emulate", "plant", "--model-rate", "0"], ["--model-rate 0"]),
         (["emulate", "calm", "--speed", "nan"], ["--speed", "'nan'"]),
+        (
+            ["emulate", "plant", "--plant-fault", "sensor=nosuch:bias:1"],
+            ["--plant-fault: sensor fault on 'nosuch'", "rail_gap_RL"],
+        ),
         (["emulate", "calm", "--cranes", "100000000"], ["--cranes 100000000", "ulimit -n"]),
         (["emulate", "calm", "--crane-id", "4294967295", "--cranes", "2"], ["4294967295"]),
         (["serve", "--model", "gaps", "--rate", "nan"], ["--rate nan"]),

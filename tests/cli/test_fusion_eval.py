@@ -67,6 +67,7 @@ def test_settlement_run_prints_the_json_figures_and_writes_the_plot(runner, mode
     [
         (["--fault", "settlement=XX:0.005"], "settlement"),
         (["--fault", "wobble=3"], "unknown fault"),
+        (["--fault", "sensor=rail_gap_XX:stuck"], "the plant measures"),
         (["--onset", "100", "--duration", "50"], "onset"),
     ],
 )

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from cranesense.fusion.plant import SENSORS, Plant
-from cranesense.scenario import PlantFaults, SensorFault, parse_faults
+from cranesense.scenario import FaultError, PlantFaults, SensorFault, parse_faults
 from cranesense.spec import load_crane
 
 CRANE = load_crane()
@@ -51,3 +51,8 @@ def test_stuck_and_dead_sensors():
     late = [s for s in run.samples() if s.time > 1.1]
     assert len({v for s in late for v in s.readings.get("rope_tension", ())}) == 1
     assert not any("theta" in s.readings for s in late)
+
+
+def test_a_fault_on_a_channel_the_plant_does_not_measure_is_refused():
+    with pytest.raises(FaultError, match="rail_gap_RL"):
+        Plant(CRANE, parse_faults(["sensor=rail_gap_XX:stuck"]))

@@ -115,6 +115,8 @@ def emulate(
             spec = load_crane(crane)
             try:
                 plant = Plant(spec, plant_faults, model_rate=model_rate, seed=seed)
+            except FaultError as exc:
+                fail(f"--plant-fault: {exc}")
             except ValueError as exc:
                 fail(f"--model-rate {model_rate:g}: {exc}")
             emulator = Emulator.from_plant(plant.run(duration), ids, key, faults, seed)

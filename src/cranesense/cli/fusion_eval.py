@@ -94,6 +94,7 @@ def fusion_eval(
     """Run the plant with a fault against the nominal model: physics alone, surrogate alone
     and the fused estimate, with drift detection, retraining and the model swap."""
     from cranesense.fusion.experiment import plot_result, run_experiment
+    from cranesense.fusion.plant import check_sensor_faults
     from cranesense.fusion.retrain import load_history
     from cranesense.scenario import FaultError, parse_faults
     from cranesense.spec import load_crane
@@ -102,6 +103,7 @@ def fusion_eval(
     log = err_console()
     try:
         faults = parse_faults(fault or [DEFAULT_FAULT], onset=onset)
+        check_sensor_faults(faults)
     except FaultError as exc:
         fail(str(exc))
     if onset >= duration:

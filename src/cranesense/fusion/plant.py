@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cranesense.physics.simulation import payload_mass, simulate, simulate_batch
-from cranesense.scenario import PlantFaults, ramp_scenario
+from cranesense.scenario import FaultError, PlantFaults, ramp_scenario
 from cranesense.spec import WHEELS, CraneSpec, Scenario, load_crane
 
 PLANT_RATE = 100.0
@@ -162,6 +162,16 @@ class PlantRun:
             yield Sample(float(self.time[j]), readings, self.declared_mass, bool(starts[j]))
 
 
+def check_sensor_faults(faults: PlantFaults) -> None:
+    """A :class:`FaultError` for a sensor fault on a channel the plant does not measure."""
+    measured = [s.channel for s in SENSORS]
+    for fault in faults.sensors:
+        if fault.channel not in measured:
+            raise FaultError(
+                f"sensor fault on {fault.channel!r}: the plant measures {', '.join(measured)}"
+            )
+
+
 class Plant:
     """The real crane running moves, with its faults and sensors.
 
@@ -198,6 +208,7 @@ class Plant:
         self.seed = seed
         if abs(PLANT_RATE / model_rate - round(PLANT_RATE / model_rate)) > 1e-9:
             raise ValueError(f"model rate {model_rate} Hz must divide {PLANT_RATE} Hz")
+        check_sensor_faults(self.faults)
 
     def declared_moves(self, duration: float) -> list[Scenario]:
         """The moves as the operator declares them (what the model is told)."""
