@@ -103,20 +103,23 @@ def test_https_with_tokens_401_without_one(tmp_path):
 
 def test_users_file_holds_salted_hashes_only(tmp_path):
     f = tmp_path / "users"
-    assert add_user(f, "alice", "pw one") is True
-    add_user(f, "bob", "pw one")
-    assert add_user(f, "alice", "pw two") is False
+    assert add_user(f, "alice", "password one") is True
+    add_user(f, "bob", "password one")
+    assert add_user(f, "alice", "password two") is False
     text = f.read_text()
     # the passwords hold a space, which base64 salts and hashes never do
-    assert "pw one" not in text and "pw two" not in text
+    assert "password one" not in text and "password two" not in text
     assert (f.stat().st_mode & 0o777) == 0o600
     hashes = parse(text)
     assert hashes["alice"] != hashes["bob"]  # the same password, salted apart
     users = Users.load(f)
-    assert users.check("alice", "pw two") and not users.check("alice", "pw one")
-    assert not users.check("carol", "pw one") and not users.check(None, None)
-    with pytest.raises(UsersError):
-        add_user(f, "bad name", "x")
+    assert users.check("alice", "password two") and not users.check("alice", "password one")
+    assert not users.check("carol", "password one") and not users.check(None, None)
+    with pytest.raises(UsersError, match="user name"):
+        add_user(f, "bad name", "password one")
+    with pytest.raises(UsersError, match="at least 8"):
+        add_user(f, "dave", "1234567")
+    assert "dave" not in Users.load(f).hashes
     f.write_text("alice:plaintext\n")
     with pytest.raises(UsersError, match="line 1"):
         Users.load(f)
@@ -124,7 +127,7 @@ def test_users_file_holds_salted_hashes_only(tmp_path):
     with pytest.raises(UsersError, match="not a text file"):
         Users.load(f)
     with pytest.raises(UsersError, match="not a text file"):
-        add_user(f, "carol", "pw three")
+        add_user(f, "carol", "password three")
     tokens = tmp_path / "tokens"
     tokens.write_bytes(bytes(range(128, 256)))
     with pytest.raises(TokenError, match=r"--http-tokens .*not a text file"):
@@ -133,7 +136,7 @@ def test_users_file_holds_salted_hashes_only(tmp_path):
 
 def test_interface_options_are_one_line_errors(tmp_path, cli_error):
     users, trust = tmp_path / "users", tmp_path / "trust"
-    add_user(users, "op", "pw")
+    add_user(users, "op", "op password")
     trust.mkdir()
     (tmp_path / "short").write_text("abc\n")
     (tmp_path / "creds").write_text("no colon here\n")

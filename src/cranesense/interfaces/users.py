@@ -90,12 +90,18 @@ def parse(text: str, path: Path | str = "users file") -> dict[str, str]:
     return out
 
 
+MIN_PASSWORD = 8
+"""Fewest characters of a password (NIST SP 800-63B, memorized secrets)."""
+
+
 def add_user(path: Path, name: str, password: str) -> bool:
     """Add or replace a user in a users file (made owner-only); True if it was new."""
     if not NAME.match(name):
         raise UsersError(f"user name {name!r}: use 1-64 letters, digits or _ . @ -")
-    if not password:
-        raise UsersError("the password is empty")
+    if len(password) < MIN_PASSWORD:
+        raise UsersError(
+            f"the password has {len(password)} characters: give at least {MIN_PASSWORD}"
+        )
     users = Users.load(path).hashes if path.exists() else {}
     new = name not in users
     users[name] = hash_password(password)
