@@ -29,6 +29,8 @@ def _check_cranesense_file(path: Path) -> None:
             sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True)
         ) as con:
             tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master")}
+    except sqlite3.OperationalError:  # cannot read it so (e.g. a WAL file without its -shm)
+        return  # opening it as a store says what is wrong
     except sqlite3.DatabaseError:
         fail(f"--db {path}: not a SQLite database")
     if not {"samples", "verdicts"} <= tables:
