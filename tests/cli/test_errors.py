@@ -177,6 +177,7 @@ def test_real_process_prints_one_line_and_no_traceback(cranesense_exe, tmp_path)
             ["emulate", "plant", "--plant-fault", "sensor=nosuch:bias:1"],
             ["--plant-fault: sensor fault on 'nosuch'", "rail_gap_RL"],
         ),
+        (["emulate", "calm", "--to", "127.0.0.1:0"], ["--to", "port 0 is no destination"]),
         (["emulate", "calm", "--cranes", "100000000"], ["--cranes 100000000", "ulimit -n"]),
         (["emulate", "calm", "--crane-id", "4294967295", "--cranes", "2"], ["4294967295"]),
         (["serve", "--model", "gaps", "--rate", "nan"], ["--rate nan"]),
@@ -232,6 +233,8 @@ def test_serve_names_a_bad_data_dir_ca_file_or_model_path(runner, tmp_path):
         ([*tls, "--data-dir", str(plain)], ["--data-dir", "not a folder"]),
         ([*tls, "--data-dir", str(plain / "sub")], ["--data-dir", "Not a directory"]),
         (["serve", "--model", str(plain)], ["plain", "a file, not a model folder"]),
+        (["train", str(plain), "--out", str(tmp_path / "m")], ["a file, not a dataset folder"]),
+        (["doe-report", str(plain)], ["a file, not a dataset folder"]),
     ]
     for args, needles in cases:
         _check_one_line(runner.invoke(app, args), *needles)

@@ -8,8 +8,11 @@ from pathlib import Path
 from cranesense.cli._common import fail
 
 
-def parse_address(text: str, option: str) -> tuple[str, int]:
-    """``HOST:PORT`` -> ``(host, port)``; a mistake is a one-line error naming the option."""
+def parse_address(text: str, option: str, to: bool = False) -> tuple[str, int]:
+    """``HOST:PORT`` -> ``(host, port)``; a mistake is a one-line error naming the option.
+
+    ``to``: an address to send to, where port 0 (any free port, for listening) means nothing.
+    """
     host, sep, port = text.rpartition(":")
     if not sep or not host:
         fail(f"{option} = {text!r}: expected HOST:PORT, e.g. 127.0.0.1:47800")
@@ -19,6 +22,8 @@ def parse_address(text: str, option: str) -> tuple[str, int]:
         fail(f"{option} = {text!r}: port {port!r} is not a number")
     if not 0 <= number <= 65535:
         fail(f"{option} = {text!r}: port must be within 0..65535")
+    if to and number == 0:
+        fail(f"{option} = {text!r}: port 0 is no destination; give the receiver's port")
     host = host.strip("[]")
     if host != "localhost":
         try:

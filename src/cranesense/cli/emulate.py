@@ -73,7 +73,7 @@ def emulate(
 ) -> None:
     """Simulate SCENARIO (or the fusion plant) and send it, sample by sample, as cranesense
     datagrams."""
-    target = parse_address(to, "--to")
+    target = parse_address(to, "--to", to=True)
     key = read_key(key_file)
     if not (math.isfinite(rate) and rate > 0) or cranes < 1 or crane_id < 0:
         fail(f"--rate {rate} / --cranes {cranes} / --crane-id {crane_id}: must be positive")

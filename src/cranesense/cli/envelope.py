@@ -168,6 +168,8 @@ def envelope(
     wind_grid = parse_range(winds, "--winds")
     if wind_grid.min() < 0.0:
         fail(f"--winds = {winds!r}: a mean wind speed must be zero or positive")
+    if wind_grid.max() > SWEEP_TOP:
+        fail(f"--winds = {winds!r}: at most {SWEEP_TOP:g} m/s, the highest wind searched")
     torque_grid = parse_range(torques, "--torques")
     masses = [parse_mass(m) for m in loads.split(",") if m.strip()]
     if not masses:

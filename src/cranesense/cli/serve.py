@@ -275,7 +275,7 @@ def serve(
     config = ServiceConfig(
         listen=parse_address(listen, "--listen"),
         http=http_address,
-        verdict_to=parse_address(verdict_to, "--verdict-to") if verdict_to else None,
+        verdict_to=parse_address(verdict_to, "--verdict-to", to=True) if verdict_to else None,
         key=read_key(key_file),
         sample_rate=rate,
         stale_periods=stale_periods,

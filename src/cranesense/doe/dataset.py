@@ -410,7 +410,8 @@ def read_manifest(folder: str | os.PathLike[str]) -> dict[str, Any]:
     """The manifest of a complete dataset; :class:`DatasetError` if there is none."""
     path = Path(folder)
     if not path.is_dir():
-        raise DatasetError(f"{path}: no such dataset folder")
+        what = "a file, not a dataset folder" if path.exists() else "no such dataset folder"
+        raise DatasetError(f"{path}: {what}")
     manifest = path / MANIFEST
     if not manifest.exists():
         hint = " (unfinished: rerun its doe command)" if (path / WORK).exists() else ""

@@ -159,7 +159,8 @@ def read_dataset(
     """
     folder = Path(path)
     if not folder.is_dir():
-        raise DatasetError(f"{folder}: no such dataset folder")
+        what = "a file, not a dataset folder" if folder.exists() else "no such dataset folder"
+        raise DatasetError(f"{folder}: {what}")
     mpath = folder / "manifest.json"
     manifest = _read_json(mpath)
     if manifest.get("format") != FORMAT:
