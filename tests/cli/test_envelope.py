@@ -65,6 +65,7 @@ def test_bad_ranges_and_masses_are_one_line_errors(tmp_path):
         ["--winds", "30:10:3"],
         ["--winds", "-10:10:3"],
         ["--winds", "0:1e6:2"],
+        ["--direction", "nan"],
         ["--torques", "a:b:c"],
         ["--loads", "20x"],
         ["--loads", "0t,20"],  # 20 t or 20 kg: the unit must be given

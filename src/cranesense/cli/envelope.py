@@ -165,6 +165,8 @@ def envelope(
             clamps, out, csv_out, as_json,
         )  # fmt: skip
         return
+    if not math.isfinite(direction):
+        fail(f"--direction = {direction!r}: expected degrees")
     wind_grid = parse_range(winds, "--winds")
     if wind_grid.min() < 0.0:
         fail(f"--winds = {winds!r}: a mean wind speed must be zero or positive")
