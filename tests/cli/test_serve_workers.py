@@ -9,6 +9,7 @@ import re
 import signal
 import subprocess
 import time
+import urllib.request
 
 import pytest
 
@@ -60,8 +61,18 @@ def test_two_workers_judge_cranes_spread_over_both_one_api_one_store(pool):
     )
     assert done.returncode == 0, done.stderr
     until(lambda: committed(base) == 4004, 30, "every sample committed")
-    workers = json.loads(get(base + "/health"))["workers"]
+    health = json.loads(get(base + "/health"))
+    assert health["sessions"] == 4
+    workers = health["workers"]
     assert [w["cranes"] for w in workers] == [[2, 4], [1, 3]]  # crane id modulo 2
+    # the emulator has ended: once its cranes have gone silent, a view that opens shows them
+    # so in its first frame (the workers' cards are asked for as it opens)
+    until(lambda: {c["verdict"] for c in cranes(base).values()} == {"UNKNOWN"}, 10, "silence")
+    with urllib.request.urlopen(base + "/events", timeout=5) as events:
+        line = next(x for x in events if x.startswith(b"data: "))
+    first = json.loads(line[len(b"data: ") :])
+    assert sorted(c["crane_id"] for c in first["cranes"]) == [1, 2, 3, 4]
+    assert {c["verdict"] for c in first["cranes"]} == {"UNKNOWN"}
     assert len({w["pid"] for w in workers} | {proc.pid}) == 3
     seen = cranes(base)
     assert sorted(seen) == [1, 2, 3, 4]

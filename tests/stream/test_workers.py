@@ -3,9 +3,11 @@ the worker's store, the sum of the workers' metrics."""
 
 from __future__ import annotations
 
+import asyncio
 import multiprocessing
 import socket
 import time
+from collections import Counter
 
 import pytest
 
@@ -155,3 +157,28 @@ def test_metrics_are_read_per_series_without_creation_times():
         ("cranesense_verdicts_total", (("verdict", "SAFE"),)): 7.0,
         ("cranesense_sessions", ()): 2.0,
     }
+
+
+def test_the_parent_asks_for_its_workers_cards_only_while_someone_looks():
+    # a worker's cards are a JSON document of all its cranes, built on its verdict path
+    pool = WorkerPool(lambda: None, None, ServiceConfig(), 2)
+    asked: Counter[str] = Counter()
+
+    async def refresh(w, what="/snapshot"):
+        asked[what] += 1
+
+    pool._refresh = refresh  # type: ignore[method-assign]
+
+    async def run(seconds: float) -> None:
+        task = asyncio.create_task(pool._poll_workers())
+        await asyncio.sleep(seconds)
+        task.cancel()
+
+    asyncio.run(run(2.5))
+    assert asked["/snapshot"] == 0  # nobody looked
+    # the counters, once a second from each worker
+    assert asked["/metrics"] in (2, 4)
+    asked.clear()
+    pool.snapshot()  # a view reads the cards: kept fresh for as long as it looks
+    asyncio.run(run(0.55))
+    assert asked["/snapshot"] >= 2 and asked["/snapshot"] % 2 == 0

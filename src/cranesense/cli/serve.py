@@ -411,7 +411,7 @@ async def _run_workers(
         from cranesense.interfaces.http_auth import protect
 
         pool.add_routes(lambda app: protect(app, tokens))
-    pool.add_routes(lambda app: live.mount(app, pool.snapshot, store))
+    pool.add_routes(lambda app: live.mount(app, pool.snapshot, store, refresh=pool.refresh))
     done = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):

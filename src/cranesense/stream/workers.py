@@ -674,19 +674,23 @@ class WorkerPool:
             w.health = body
 
     async def _poll_workers(self) -> None:
-        # each refresh costs a worker a JSON document of all its cranes: only as often as
-        # someone looks (the crane ids themselves come with the rows)
+        # each refresh costs a worker a JSON document of all its cranes, 7-10 ms of its
+        # verdict path at 65 cranes: only while someone looks (the crane ids themselves come
+        # with the rows, and /cranes asks afresh)
         k = 0
         every_second = round(1.0 / POLL)
         while True:
             await asyncio.sleep(POLL)
             k += 1
-            second = k % every_second == 0
             watched = time.monotonic() - self._watched < WATCHED
-            jobs = [self._refresh(w) for w in self.workers] if watched or second else []
-            if second:  # counters once a second, so a dead worker's are kept
+            jobs = [self._refresh(w) for w in self.workers] if watched else []
+            if k % every_second == 0:  # counters once a second, so a dead worker's are kept
                 jobs += [self._refresh(w, "/metrics") for w in self.workers]
             await asyncio.gather(*jobs)
+
+    async def refresh(self) -> None:
+        """Every worker's cards, asked now (a view that opens)."""
+        await asyncio.gather(*(self._refresh(w) for w in self.workers))
 
     def snapshot(self) -> dict:
         """Every crane's latest verdict and measured channels, over all workers."""
@@ -712,7 +716,7 @@ class WorkerPool:
         return app
 
     async def _fresh(self) -> list[dict]:
-        await asyncio.gather(*(self._refresh(w) for w in self.workers))
+        await self.refresh()
         cards = []
         for c in self.snapshot()["cranes"]:
             card = dict(c)
@@ -750,7 +754,7 @@ class WorkerPool:
                 "status": "ok" if all(w.alive for w in self.workers) else "degraded",
                 "steering": self.steering,
                 "uptime": time.monotonic() - self._started,
-                "sessions": sum(len(w.cards) for w in self.workers),
+                "sessions": sum(len(w.cranes) for w in self.workers),
                 "model_version": self.model_version,
                 "samples_committed": self.store.committed["samples"],
                 "accepted": int(self.retired.get(ACCEPTED, 0))

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 from importlib import resources
 
 from aiohttp import web
@@ -53,8 +53,13 @@ def mount(
     snapshot: Callable[[], dict],
     store: SQLiteStore | None = None,
     rate: float = 10.0,
+    refresh: Callable[[], Awaitable[None]] | None = None,
 ) -> None:
-    """Add ``/``, ``/events`` and ``/history`` to an aiohttp application."""
+    """Add ``/``, ``/events`` and ``/history`` to an aiohttp application.
+
+    ``refresh``, if given, is awaited before a view's first frame: a worker pool gathers its
+    workers' cards only while someone looks, and a new view must not open on old ones.
+    """
     page_bytes = page()
     fleet_page = resources.files("cranesense.web.static").joinpath(FLEET_PAGE).read_bytes()
     # a fleet database holds many stations: replay this station's unless asked for another
@@ -73,6 +78,8 @@ def mount(
         )
         await response.prepare(request)
         try:
+            if refresh is not None:
+                await refresh()
             while not closing.is_set():
                 data = dumps(snapshot())
                 await response.write(f"data: {data}\n\n".encode())
