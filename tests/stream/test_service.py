@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import asyncio
+import json
+import math
 import os
 from collections.abc import Sequence
 
@@ -17,7 +19,7 @@ from cranesense.store.database import SQLiteStore
 from cranesense.stream import protocol as proto
 from cranesense.stream.emulator import Emulator, Faults
 from cranesense.stream.service import VERDICT_COLUMNS, CraneService, ServiceConfig
-from cranesense.stream.sockets import grow_receive_buffer
+from cranesense.stream.sockets import dumps, grow_receive_buffer
 
 LOOPBACK = "127.0.0.1"
 FAST = 20.0  # times real time
@@ -413,3 +415,28 @@ def test_metrics_expose_the_counts_in_prometheus_text():
         )
     assert value[("cranesense_verdict_latency_seconds_count", ())] == len(latencies)
     assert value[("cranesense_verdict_latency_seconds_sum", ())] == pytest.approx(sum(latencies))
+
+
+def test_the_http_json_writes_non_finite_numbers_as_null_and_takes_numpy_values():
+    obj = {
+        "nan": float("nan"),
+        "inf": -math.inf,
+        "np": np.float64(1.25),
+        "f32": np.float32(0.5),
+        "int": np.int64(7),
+        "array": np.array([1.0, np.nan]),
+        "tuple": (1, "Ü"),
+        3: [math.inf, {"deep": float("nan")}],
+    }
+    back = json.loads(dumps(obj))
+    assert back == {
+        "nan": None,
+        "inf": None,
+        "np": 1.25,
+        "f32": 0.5,
+        "int": 7,
+        "array": [1.0, None],
+        "tuple": [1, "Ü"],
+        "3": [None, {"deep": None}],
+    }
+    assert "NaN" not in dumps(obj) and "Infinity" not in dumps(obj)  # JSON, not Python's

@@ -6,11 +6,11 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
-import json
-import math
 import socket
 import struct
 import sys
+
+import orjson
 
 SO_TIMESTAMPNS: int | None = getattr(
     socket, "SO_TIMESTAMPNS", 35 if sys.platform == "linux" else None
@@ -166,16 +166,14 @@ def grow_receive_buffer(sock: socket.socket | None, size: int) -> None:
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, size)
 
 
+_JSON_OPTIONS = orjson.OPT_NON_STR_KEYS | orjson.OPT_SERIALIZE_NUMPY
+
+
 def dumps(obj: object) -> str:
-    """JSON of ``obj`` with every non-finite float written as ``null``."""
+    """JSON of ``obj`` with every non-finite float written as ``null``.
 
-    def clean(o: object) -> object:
-        if isinstance(o, float) and not math.isfinite(o):
-            return None
-        if isinstance(o, dict):
-            return {k: clean(v) for k, v in o.items()}
-        if isinstance(o, list | tuple):
-            return [clean(v) for v in o]
-        return o
-
-    return json.dumps(clean(obj))
+    orjson writes NaN and infinities as ``null`` itself and takes numpy scalars and arrays; a
+    worker's cards at 65 cranes take it 0.2 ms, against 3.8 ms with a Python walk before
+    ``json.dumps`` (README, "The workers' cards").
+    """
+    return orjson.dumps(obj, option=_JSON_OPTIONS).decode()
