@@ -674,8 +674,8 @@ class WorkerPool:
             w.health = body
 
     async def _poll_workers(self) -> None:
-        # each refresh costs a worker a JSON document of all its cranes, 7-10 ms of its
-        # verdict path at 65 cranes: only while someone looks (the crane ids themselves come
+        # each refresh costs a worker a JSON document of all its cranes, built on its verdict
+        # path (1.5 ms at 65 cranes): only while someone looks (the crane ids themselves come
         # with the rows, and /cranes asks afresh)
         k = 0
         every_second = round(1.0 / POLL)
