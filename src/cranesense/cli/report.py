@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import contextlib
 import math
-import sqlite3
 from pathlib import Path
 from typing import Annotated
 
@@ -20,21 +18,6 @@ from cranesense.spec import WHEELS, load_crane
 from cranesense.store.database import StoreError
 from cranesense.store.open import open_store
 from cranesense.store.postgres import is_postgres_url
-
-
-def _check_cranesense_file(path: Path) -> None:
-    """Refuse a file that holds no cranesense store, before opening it would add the tables."""
-    try:
-        with contextlib.closing(
-            sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True)
-        ) as con:
-            tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master")}
-    except sqlite3.OperationalError:  # cannot read it so (e.g. a WAL file without its -shm)
-        return  # opening it as a store says what is wrong
-    except sqlite3.DatabaseError:
-        fail(f"--db {path}: not a SQLite database")
-    if not {"samples", "verdicts"} <= tables:
-        fail(f"--db {path}: not a cranesense database (no samples and verdicts tables)")
 
 
 def stored_channels(
@@ -55,8 +38,6 @@ def stored_channels(
         fail("--db postgresql://... needs --station NAME (the fleet holds many)")
     if not fleet and not Path(db).is_file():
         fail(f"--db {db}: no such database")
-    if not fleet:
-        _check_cranesense_file(Path(db))
     try:
         store = open_store(db, station=station, password_file=password_file, readonly=True)
         try:
