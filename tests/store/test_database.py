@@ -14,7 +14,6 @@ import time
 import pytest
 
 from cranesense.store.database import (
-    MAX_PARAMETERS,
     SCHEMA_VERSION,
     EventRow,
     SampleRow,
@@ -62,20 +61,27 @@ def test_round_trip_and_wal(tmp_path):
     assert db.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION
 
 
-@pytest.mark.parametrize("extra", [-1, 0, 1, 57])
-def test_batches_of_any_size_round_trip_through_the_multi_row_inserts(tmp_path, extra):
-    # rows go many to a statement: a batch just under, at and over a statement's worth,
-    # and several statements plus a remainder, all land once, in order, value for value
+def test_rows_of_every_channel_set_round_trip_value_for_value(tmp_path):
+    # a crane's sensors run at their own rates: its datagrams carry different channel sets,
+    # in any order, some with channels the table lacks; each row lands once with its values
     cols = tuple(f"c{k}" for k in range(21))
-    per = MAX_PARAMETERS // (4 + len(cols))
-    n = 3 * per + extra if extra == 57 else per + extra
+    sets = [cols[:3], cols, (), ("c7", "not_a_column", "c2"), ("c20",)]
+    n = 500
     with SQLiteStore(tmp_path / "m.db", cols, cols[:3], batch_size=10 * n) as store:
         store.add_samples(
-            SampleRow(2, i, 10.0 + i, 11.0 + i, {c: i + k / 8 for k, c in enumerate(cols)})
+            SampleRow(2, i, 10.0 + i, 11.0 + i, {c: i + k / 8 for k, c in enumerate(sets[i % 5])})
             for i in range(n)
         )
         store.add_verdicts(
-            VerdictRow(2, 10.0 + i, "SAFE", (), 1, {"c1": -i}, ("r",) if i % 2 else ())
+            VerdictRow(
+                2,
+                10.0 + i,
+                "SAFE" if i % 3 else "WARNING",
+                ("gust", "brake") if i % 3 == 0 else (),
+                1,
+                {"c1": -i} if i % 2 else {"c0": i, "c1": None, "elsewhere": 1.0},
+                ('wind "gusts" 30 m/s',) if i % 2 else (),
+            )
             for i in range(n)
         )
         store.flush()
@@ -83,15 +89,30 @@ def test_batches_of_any_size_round_trip_through_the_multi_row_inserts(tmp_path, 
         rows = store.samples(2)
         verdicts = store.verdicts(2)
     assert [r["sequence"] for r in rows] == list(range(n))
-    assert all(r[c] == r["sequence"] + k / 8 for r in rows for k, c in enumerate(cols))
-    assert [v["c1"] for v in verdicts] == [-i for i in range(n)]
-    assert [v["c0"] for v in verdicts] == [None] * n
-    assert json.loads(verdicts[1]["reasons"]) == ["r"] and json.loads(verdicts[0]["reasons"]) == []
+    for r in rows:
+        i = r["sequence"]
+        given = {c: i + k / 8 for k, c in enumerate(sets[i % 5])}
+        assert {c: r[c] for c in cols} == {c: given.get(c) for c in cols}
+    assert [v["time"] for v in verdicts] == [10.0 + i for i in range(n)]
+    assert [v["c1"] for v in verdicts] == [-i if i % 2 else None for i in range(n)]
+    assert [v["c0"] for v in verdicts] == [None if i % 2 else i for i in range(n)]
+    assert [v["criteria"] for v in verdicts[:3]] == ["gust,brake", "", ""]
+    assert json.loads(verdicts[1]["reasons"]) == ['wind "gusts" 30 m/s']
+    assert json.loads(verdicts[0]["reasons"]) == []
+
+
+def test_a_station_name_goes_into_the_rows_as_written(tmp_path):
+    with SQLiteStore(tmp_path / "s.db", COLS, ("wheel_load_FL",), station="dam-3.east_1") as store:
+        store.add_samples([SampleRow(1, 0, 1.0, 1.0, {"theta": 0.1})])
+        store.add_verdicts([VerdictRow(1, 1.0, "SAFE", (), 1, {"wheel_load_FL": 5.0})])
+        store.flush()
+        assert store.samples(1, station="dam-3.east_1")[0]["theta"] == 0.1
+        assert store.fleet()[0]["station"] == "dam-3.east_1"
 
 
 def test_a_fleets_interleaved_batch_lands_whole_each_cranes_rows_in_arrival_order(tmp_path):
-    # the writer groups a batch by crane before inserting: nothing may be lost or reordered
-    # within a crane (the copy to PostgreSQL reads a station's rows in rowid order)
+    # the writer groups a batch by crane before inserting: nothing may be lost, and a crane's
+    # rows of one channel set keep their order (the copy to PostgreSQL reads rowid order)
     path = tmp_path / "f.db"
     cranes, ticks = (5, 3, 9, 1), 40
     with SQLiteStore(path, COLS, ("wheel_load_FL",), batch_size=10_000) as store:

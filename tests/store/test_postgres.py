@@ -340,3 +340,33 @@ def test_prune_drops_old_partitions_on_postgres_and_rows_on_sqlite(pg_url, pg_se
         pg_url.rsplit("/", 1)[1],
     )
     assert left.strip() == "1"
+
+
+def test_the_writers_process_hands_its_blocks_to_postgresql_as_rows(pg_url, tmp_path):
+    # the writer's messages carry blocks (SQLite inserts them as they are); PostgreSQL's
+    # store takes rows, which the child rebuilds: every value, criterion and reason arrives
+    from cranesense.store.process import StoreProcess
+
+    given = [*samples(4, start=500.0), SampleRow(7, 9, 500.2, 500.3, {"theta": 0.25})]
+    verdict = VerdictRow(
+        7, 501.0, "DANGER", ("lift_off", "gust"), 2, {"wheel_load_FL": 0.0}, ("RR lifted",)
+    )
+    with StoreProcess(
+        pg_url, COLS, ("wheel_load_FL",), station="dam-w", spool=tmp_path / "s.db"
+    ) as store:
+        store.add_samples(given)
+        store.add_verdicts([verdict])
+        store.flush()
+        assert store.committed["samples"] == 5 and store.committed["verdicts"] == 1
+        rows = store.samples(7, 499.0, 501.0, station="dam-w")
+        v = store.verdicts(7, station="dam-w")
+    assert [(r["sequence"], r["wind_speed"], r["theta"]) for r in rows] == [
+        (0, 0.0, None),
+        (1, 0.5, None),
+        (2, 1.0, None),
+        (3, 1.5, None),
+        (9, None, 0.25),
+    ]
+    assert [(x["criteria"], x["reasons"], x["wheel_load_FL"]) for x in v] == [
+        ("lift_off,gust", '["RR lifted"]', 0.0)
+    ]

@@ -14,7 +14,6 @@ store has reported as committed.
 
 from __future__ import annotations
 
-import itertools
 import json
 import operator
 import queue
@@ -23,13 +22,31 @@ import socket
 import sqlite3
 import threading
 import time
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
+from cranesense.store.rows import (
+    BLOCKS,
+    SAMPLE_FIELDS,
+    VERDICT_FIELDS,
+    Block,
+    EventRow,
+    SampleRow,
+    VerdictRow,
+    latest_per_source,
+)
 from cranesense.store.schema import SCHEMA_VERSION, migrations
 
-__all__ = ["SCHEMA_VERSION", "EventRow", "SQLiteStore", "SampleRow", "StoreError", "VerdictRow"]
+__all__ = [
+    "SCHEMA_VERSION",
+    "EventRow",
+    "SQLiteStore",
+    "SampleRow",
+    "StoreError",
+    "VerdictRow",
+    "latest_per_source",
+]
 
 _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _STATION = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
@@ -49,98 +66,24 @@ def check_station(name: str) -> str:
     return name
 
 
-def latest_per_source(rows: Sequence[VerdictRow]) -> list[VerdictRow]:
-    """The newest verdict of every source in ``rows`` (for ``crane_state``)."""
-    latest: dict[int, VerdictRow] = {}
-    for r in rows:
-        held = latest.get(r.source)
-        if held is None or r.time >= held.time:
-            latest[r.source] = r
-    return list(latest.values())
-
-
 class StoreError(RuntimeError):
     """The database cannot be opened or written; the message names the file."""
 
 
-# rows are named tuples: the service makes thousands a second, at a third of a frozen
-# dataclass's cost; the empty defaults are shared and never written to
-class SampleRow(NamedTuple):
-    source: int
-    sequence: int
-    sensor_time: float
-    received_time: float
-    values: Mapping[str, float]
+_BY_SOURCE = operator.itemgetter(0)
+_BY_SOURCE_AND_TIME = operator.itemgetter(0, 1)
 
 
-class VerdictRow(NamedTuple):
-    source: int
-    time: float
-    verdict: str
-    criteria: Sequence[str] = ()
-    model_version: int = 0
-    values: Mapping[str, float] = {}
-    reasons: Sequence[str] = ()
-
-
-class EventRow(NamedTuple):
-    time: float
-    source: int | None
-    kind: str
-    detail: Mapping[str, Any] = {}
-
-
-MAX_PARAMETERS = 999
-"""Bound parameters per statement (SQLite's lowest compiled-in limit)."""
-
-
-def _insert(
-    db: sqlite3.Connection,
-    table: str,
-    names: Sequence[str],
-    rows: Sequence[Any],
-    values: Callable[[Any], tuple],
-) -> None:
-    """Insert ``rows`` (as ``values`` lays them out) many per statement.
-
-    Python's sqlite3 takes the interpreter lock back for every statement it steps; one
-    statement per row would make the writer thread contend for it thousands of times a
-    second with the service's event loop. Each statement's parameters are laid out just
-    before it runs, so the lock is never held for a whole batch.
-    """
-    width = len(names)
-    per = max(1, MAX_PARAMETERS // width)
-    one = "(" + ", ".join("?" * width) + ")"
-    quoted = ", ".join(f'"{n}"' for n in names)
-    head = f"INSERT INTO {table} ({quoted}) VALUES "
-    n_full = len(rows) // per
-    if n_full:
-        db.executemany(
-            head + ", ".join([one] * per),
-            (
-                tuple(itertools.chain.from_iterable(map(values, rows[i : i + per])))
-                for i in range(0, n_full * per, per)
-            ),
-        )
-    rest = rows[n_full * per :]
-    if rest:
-        db.execute(
-            head + ", ".join([one] * len(rest)),
-            tuple(itertools.chain.from_iterable(map(values, rest))),
-        )
-
-
-_SOURCE = operator.attrgetter("source")
-
-
-def _by_source(rows: list[Any]) -> list[Any]:
-    """``rows`` grouped by crane, each crane's in their order of arrival.
-
-    A batch holds every crane's rows interleaved; inserted in that order, each row of the
-    ``(source, time)`` indexes lands on another crane's leaf page. Grouped, a crane's rows
-    follow each other onto one page: SQLite's share of a commit falls by about a fifth.
-    """
-    return sorted(rows, key=_SOURCE)  # stable: a crane's rows keep their order
+def _merged(blocks: Iterable[Block]) -> dict[tuple[str, ...], list[tuple]]:
+    """The rows of ``blocks`` by their columns, each column set's rows in their order."""
+    out: dict[tuple[str, ...], list[tuple]] = {}
+    for columns, rows in blocks:
+        held = out.get(columns)
+        if held is None:
+            out[columns] = rows
+        else:
+            out[columns] = held + rows
+    return out
 
 
 class SQLiteStore:
@@ -179,6 +122,7 @@ class SQLiteStore:
         self.commit_interval = commit_interval
         self.batch_size = batch_size
         self._queue: queue.Queue[Any] = queue.Queue()
+        self._statements: dict[tuple[str, tuple[str, ...]], tuple[str, list[int] | None]] = {}
         self._lock = threading.Lock()
         self._committed = {"samples": 0, "verdicts": 0, "events": 0}
         self._error: BaseException | None = None
@@ -224,10 +168,17 @@ class SQLiteStore:
 
     def add_samples(self, rows: Iterable[SampleRow]) -> None:
         """Queue accepted samples for the next commit."""
-        self._put(("samples", list(rows)))
+        self._put(("samples", BLOCKS["samples"](rows)))
 
     def add_verdicts(self, rows: Iterable[VerdictRow]) -> None:
-        self._put(("verdicts", list(rows)))
+        self._put(("verdicts", BLOCKS["verdicts"](rows)))
+
+    def add_blocks(self, table: str, blocks: Iterable[Block]) -> None:
+        """Queue rows of ``samples`` or ``verdicts`` already laid out in
+        :class:`~cranesense.store.rows.Block`\\ s (the writer process takes them so)."""
+        if table not in BLOCKS:
+            raise ValueError(f"no blocks for table {table!r}")
+        self._put((table, list(blocks)))
 
     def add_event(self, row: EventRow) -> None:
         self._put(("events", [row]))
@@ -295,7 +246,7 @@ class SQLiteStore:
                     flushes += rows
                     break
                 batch[kind] += rows
-                n += len(rows)
+                n += sum(len(b.rows) for b in rows) if kind in BLOCKS else len(rows)
             if n:
                 try:
                     self._commit(batch)
@@ -307,51 +258,16 @@ class SQLiteStore:
     def _commit(self, batch: dict[str, list[Any]]) -> None:
         db = self._db
         station = self.station
+        counts = {"events": len(batch["events"])}
+        latest: dict[int, tuple] = {}
         db.execute("BEGIN")
         try:
-            if batch["samples"]:
-                cols = self.sample_columns
-                _insert(
-                    db,
-                    "samples",
-                    ["station", "source", "sequence", "sensor_time", "received_time", *cols],
-                    _by_source(batch["samples"]),
-                    lambda r: (
-                        station,
-                        r.source,
-                        r.sequence,
-                        r.sensor_time,
-                        r.received_time,
-                        *map(r.values.get, cols),
-                    ),
-                )
-            if batch["verdicts"]:
-                cols = self.verdict_columns
-                _insert(
-                    db,
-                    "verdicts",
-                    [
-                        "station",
-                        "source",
-                        "time",
-                        "verdict",
-                        "criteria",
-                        "model_version",
-                        "reasons",
-                        *cols,
-                    ],
-                    _by_source(batch["verdicts"]),
-                    lambda r: (
-                        station,
-                        r.source,
-                        r.time,
-                        r.verdict,
-                        ",".join(r.criteria),
-                        r.model_version,
-                        json.dumps(list(r.reasons)) if r.reasons else "[]",
-                        *map(r.values.get, cols),
-                    ),
-                )
+            counts["samples"] = self._insert_blocks("samples", batch["samples"], _BY_SOURCE)
+            # by time within a crane too: a crane's last row is its newest verdict
+            counts["verdicts"] = self._insert_blocks(
+                "verdicts", batch["verdicts"], _BY_SOURCE_AND_TIME, latest
+            )
+            if latest:
                 db.executemany(
                     "INSERT INTO crane_state (station, source, time, verdict, criteria, reasons, "
                     "model_version) VALUES (?, ?, ?, ?, ?, ?, ?) ON CONFLICT (station, source) "
@@ -359,18 +275,7 @@ class SQLiteStore:
                     "criteria = excluded.criteria, reasons = excluded.reasons, "
                     "model_version = excluded.model_version "
                     "WHERE excluded.time >= crane_state.time",
-                    [
-                        (
-                            station,
-                            r.source,
-                            r.time,
-                            r.verdict,
-                            ",".join(r.criteria),
-                            json.dumps(list(r.reasons)),
-                            r.model_version,
-                        )
-                        for r in latest_per_source(batch["verdicts"])
-                    ],
+                    [(station, s, t, v, c, r, m) for s, t, v, c, m, r in latest.values()],
                 )
             if batch["events"]:
                 db.executemany(
@@ -387,7 +292,60 @@ class SQLiteStore:
             raise
         with self._lock:
             for kind in self._committed:
-                self._committed[kind] += len(batch[kind])
+                self._committed[kind] += counts[kind]
+
+    def _insert_blocks(
+        self,
+        table: str,
+        blocks: list[Block],
+        order: Callable[[tuple], Any],
+        latest: dict[int, tuple] | None = None,
+    ) -> int:
+        """Insert ``blocks`` of ``table``, each column set's rows grouped by crane; the rows
+        inserted. ``latest`` takes every crane's last row (its fixed fields) in ``order``.
+
+        A batch holds every crane's rows interleaved; inserted in that order, each row of the
+        ``(source, time)`` indexes lands on another crane's leaf page. Grouped (a stable
+        sort: a crane's rows keep their order), a crane's rows follow each other onto one
+        page, and SQLite's share of a commit falls by about a fifth.
+        """
+        n = 0
+        fixed = len(SAMPLE_FIELDS if table == "samples" else VERDICT_FIELDS)
+        for columns, rows in _merged(blocks).items():
+            sql, keep = self._statement(table, columns)
+            if keep is not None:  # values of columns the table lacks are not stored
+                rows = [(*r[:fixed], *(r[fixed + i] for i in keep)) for r in rows]
+            rows = sorted(rows, key=order)
+            self._db.executemany(sql, rows)
+            n += len(rows)
+            if latest is not None:
+                for r in {r[0]: r[:fixed] for r in rows}.values():
+                    held = latest.get(r[0])
+                    if held is None or r[1] >= held[1]:
+                        latest[r[0]] = r
+        return n
+
+    def _statement(self, table: str, columns: tuple[str, ...]) -> tuple[str, list[int] | None]:
+        """The insert of ``table``'s rows with ``columns`` (cached), and which of the
+        values to keep when some columns are not the table's (None: all)."""
+        key = (table, columns)
+        held = self._statements.get(key)
+        if held is not None:
+            return held
+        known = set(self.sample_columns if table == "samples" else self.verdict_columns)
+        keep = [i for i, c in enumerate(columns) if c in known]
+        stored = [columns[i] for i in keep]
+        fields = SAMPLE_FIELDS if table == "samples" else VERDICT_FIELDS
+        names = ", ".join([*fields, *(f'"{c}"' for c in stored)])
+        # the station is a literal: check_station allows no quote, and a bound parameter
+        # would need a Python tuple per row; the value columns are checked names
+        sql = (
+            f"INSERT INTO {table} (station, {names}) VALUES ({_literal(self.station)}, "
+            + ", ".join("?" * (len(fields) + len(stored)))
+            + ")"
+        )
+        held = self._statements[key] = (sql, None if len(keep) == len(columns) else keep)
+        return held
 
     # -- reading --------------------------------------------------------------------------
 
@@ -473,6 +431,11 @@ class SQLiteStore:
         finally:
             reader.close()
         return [dict(r) for r in rows]
+
+
+def _literal(text: str) -> str:
+    """``text`` as an SQL string literal."""
+    return "'" + text.replace("'", "''") + "'"
 
 
 def _where(**equal: object) -> tuple[str, tuple]:

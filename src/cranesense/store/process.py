@@ -21,6 +21,7 @@ first use: SQLite in WAL mode and PostgreSQL both let a reader work beside the w
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 import pickle
 import signal
@@ -33,7 +34,8 @@ from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
 
-from cranesense.store.database import EventRow, SampleRow, StoreError, VerdictRow
+from cranesense.store.database import EventRow, StoreError
+from cranesense.store.rows import BLOCKS, ROWS_OF_BLOCKS, SampleRow, VerdictRow
 
 SOCKET_BUFFER = 8 << 20
 """Asked-for socket buffer [bytes]: seconds of rows at 50 cranes before a send waits."""
@@ -239,17 +241,26 @@ class StoreProcess:
 _FORCE = {"SO_SNDBUFFORCE": 32, "SO_RCVBUFFORCE": 33} if sys.platform == "linux" else {}
 
 
-ROWS = {"samples": SampleRow, "verdicts": VerdictRow, "events": EventRow}
-"""The row type of each table the writer takes."""
+TABLES = ("samples", "verdicts", "events")
+"""The tables the writer takes rows of."""
 
 
 def encode_rows(table: str, rows: Iterable[tuple]) -> bytes:
-    """The writer's message for ``rows`` of ``table`` (a key of :data:`ROWS`).
+    """The writer's message for ``rows`` of ``table`` (one of :data:`TABLES`).
 
-    The rows go as plain tuples: pickling a named tuple calls its Python ``__getnewargs__``
-    per row, and unpickling it its ``__new__``.
+    Samples and verdicts go as :class:`~cranesense.store.rows.Block`\\ s (no dict per row,
+    inserted as they come), events as plain tuples: pickling a named tuple calls its Python
+    ``__getnewargs__`` per row, and unpickling it its ``__new__``.
     """
-    return pickle.dumps((table, list(map(tuple, rows))), pickle.HIGHEST_PROTOCOL)
+    payload = BLOCKS[table](rows) if table in BLOCKS else list(map(tuple, rows))
+    return pickle.dumps((table, payload), pickle.HIGHEST_PROTOCOL)
+
+
+def decode_rows(table: str, payload: Any) -> list:
+    """The store rows of an :func:`encode_rows` message's ``(table, payload)``."""
+    if table in ROWS_OF_BLOCKS:
+        return ROWS_OF_BLOCKS[table](payload)
+    return [EventRow._make(r) for r in payload]
 
 
 def _grow_buffers(sock: socket.socket) -> None:
@@ -318,9 +329,16 @@ def _child(fd: int) -> None:
 
     reporter = threading.Thread(target=report, name="store-report", daemon=True)
     reporter.start()
+    add_blocks = getattr(store, "add_blocks", None)  # SQLite's; PostgreSQL takes rows
     adders = {
-        "samples": lambda rows: store.add_samples(map(SampleRow._make, rows)),
-        "verdicts": lambda rows: store.add_verdicts(map(VerdictRow._make, rows)),
+        table: (
+            functools.partial(add_blocks, table)
+            if add_blocks is not None
+            else lambda blocks, table=table: getattr(store, f"add_{table}")(
+                decode_rows(table, blocks)
+            )
+        )
+        for table in BLOCKS
     }
     parent = os.getppid()
     try:
@@ -338,8 +356,8 @@ def _child(fd: int) -> None:
                     store.flush(60.0)
                     send(("flushed", rows, store.committed, _status(store)))
                 elif kind == "events":
-                    for row in rows:
-                        store.add_event(EventRow._make(row))
+                    for row in decode_rows(kind, rows):
+                        store.add_event(row)
                 else:
                     adders[kind](rows)
             except StoreError as exc:

@@ -65,7 +65,7 @@ from prometheus_client.parser import text_string_to_metric_families
 
 from cranesense.safety import Verdict
 from cranesense.store.database import EventRow, VerdictRow
-from cranesense.store.process import ROWS, encode_rows
+from cranesense.store.process import decode_rows, encode_rows
 from cranesense.stream import protocol as proto
 from cranesense.stream.service import DRAIN, FORWARD_STAMP, CraneService, ServiceConfig
 from cranesense.stream.sockets import (
@@ -149,8 +149,7 @@ def read_message(data: bytes) -> tuple[str, Any]:
     if kind == _READY:
         return "ready", payload
     table, rows = payload
-    row = ROWS[table]
-    return table, [row._make(r) for r in rows]
+    return table, decode_rows(table, rows)
 
 
 class RemoteStore:
