@@ -178,7 +178,6 @@ def test_real_process_prints_one_line_and_no_traceback(cranesense_exe, tmp_path)
             ["--plant-fault: sensor fault on 'nosuch'", "rail_gap_RL"],
         ),
         (["emulate", "calm", "--to", "127.0.0.1:0"], ["--to", "port 0 is no destination"]),
-        (["emulate", "calm", "--cranes", "100000000"], ["--cranes 100000000", "ulimit -n"]),
         (["emulate", "calm", "--crane-id", "4294967295", "--cranes", "2"], ["4294967295"]),
         (["serve", "--model", "gaps", "--rate", "nan"], ["--rate nan"]),
         (["serve", "--model", "gaps", "--stale-periods", "inf"], ["--stale-periods inf"]),

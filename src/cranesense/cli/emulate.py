@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import asyncio
 import math
-import resource
 import time
 from pathlib import Path
 from typing import Annotated
@@ -21,9 +20,6 @@ from cranesense.stream.portal import portal_channels
 
 PLANT = "plant"
 """``cranesense emulate plant``: the fusion plant's sensors instead of a scenario."""
-
-SPARE_FILES = 64
-"""Open files kept beside the cranes' sockets (the interpreter, its libraries, a key file)."""
 
 
 def emulate(
@@ -81,13 +77,6 @@ def emulate(
         fail(f"--model-rate {model_rate}: must be a positive rate [Hz]")
     if crane_id + cranes > 1 << 32:
         fail(f"--crane-id {crane_id} + --cranes {cranes}: crane ids end at {(1 << 32) - 1}")
-    files = resource.getrlimit(resource.RLIMIT_NOFILE)[0]
-    if files != resource.RLIM_INFINITY and cranes > files - SPARE_FILES:
-        # each crane sends from a socket of its own, as real cranes do
-        fail(
-            f"--cranes {cranes}: each crane sends from its own socket and this process may "
-            f"open {files} files (ulimit -n); raise it or send fewer cranes"
-        )
     factor = {"realtime": 1.0, "max": None}.get(speed, speed)
     if isinstance(factor, str):
         try:
