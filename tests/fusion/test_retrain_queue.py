@@ -122,13 +122,14 @@ def test_the_worker_is_in_the_background_from_its_start_up_on():
     # the spawned interpreter imports for about two seconds before the pool's initializer
     # runs in it; its parent lowers it as it spawns, so those seconds take no CPU from the
     # service either: its policy, niceness and core are the background's at once
-    pool = _background_pool()
+    pool, ready = _background_pool()
     try:
         (pid,) = pool._processes
         assert os.sched_getscheduler(pid) == os.SCHED_IDLE
         assert os.getpriority(os.PRIO_PROCESS, pid) == background_niceness()
         ours = os.sched_getaffinity(0)
         assert os.sched_getaffinity(pid) == ({max(ours)} if len(ours) > 1 else ours)
+        assert ready.result(60.0) is True  # its start-up ends in a no-op
     finally:
         pool.shutdown(wait=True)
 

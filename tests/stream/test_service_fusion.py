@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import time
 
 import numpy as np
 
@@ -13,6 +14,7 @@ from cranesense.scenario import parse_faults
 from cranesense.spec import WHEELS
 from cranesense.store.database import SQLiteStore
 from cranesense.stream.emulator import Emulator
+from cranesense.stream.service import RETRAINER_START
 from tests.stream.test_service import get_json, start, stop
 
 # the tiny model's window error is about 0.9 on the healthy crane, 1.9 with 8 mm of settlement
@@ -128,3 +130,33 @@ def test_fused_cranes_with_a_corner_load_model_are_judged_on_the_six(
     # the model's corner estimates are not stored as the corner load cells' readings
     assert all(v["gantry_load_A1"] is None for v in rows)
     assert card["fusion"]["model_version"] == 1
+
+
+def test_the_service_reads_no_datagram_before_its_retraining_worker_has_started(
+    tmp_path, crane, tiny_model
+):
+    # the worker's start-up (spawn, seconds of imports) runs on the CPU the verdicts leave:
+    # beside a stream it held verdicts up; the service now listens once it is done
+    from cranesense.fusion.retrain import RetrainQueue
+
+    class SlowStart(RetrainQueue):
+        def wait_ready(self, timeout=None):
+            self.waited = timeout
+            time.sleep(0.5)  # as a spawned worker importing
+            self.ready_at = time.monotonic()
+            return super().wait_ready(timeout)
+
+    async def main():
+        queue = SlowStart("thread")
+        bank = FusionBank(tiny_model, crane, CONFIG, retrainer=queue)
+        t0 = time.monotonic()
+        service, store, _, transport = await start(tmp_path, crane, bank)
+        listening = time.monotonic()
+        try:
+            return queue, t0, listening, service._sock is not None
+        finally:
+            await stop(service, store, transport)
+
+    queue, t0, listening, bound = asyncio.run(main())
+    assert bound and queue.waited == RETRAINER_START
+    assert t0 + 0.5 <= queue.ready_at <= listening

@@ -425,6 +425,11 @@ class FusionBank:
         """Start the shared retraining worker now (the service's start), not at a drift."""
         self.retrainer.start()
 
+    def wait_ready(self, timeout: float | None = None) -> bool:
+        """Block until the retraining worker has started, at most ``timeout`` seconds;
+        whether it has."""
+        return self.retrainer.wait_ready(timeout)
+
     def close(self) -> None:
         """Stop the background retraining."""
         self.retrainer.close()

@@ -326,8 +326,9 @@ def _low_priority_worker(niceness: int) -> None:
     torch.set_num_threads(1)
 
 
-def _background_pool() -> cf.ProcessPoolExecutor:
-    """A one-process pool whose worker is put in the background from its first instruction."""
+def _background_pool() -> tuple[cf.ProcessPoolExecutor, cf.Future]:
+    """A one-process pool whose worker is put in the background from its first instruction,
+    and the future of its first no-op: done once the worker has started."""
     niceness = background_niceness()
     pool = cf.ProcessPoolExecutor(
         1,
@@ -335,12 +336,12 @@ def _background_pool() -> cf.ProcessPoolExecutor:
         initializer=_low_priority_worker,
         initargs=(niceness,),
     )
-    pool.submit(_worker_ready)  # spawns now: its start-up (about 2 s of imports) is done ahead
+    ready = pool.submit(_worker_ready)  # spawns now: its start-up (about 2 s of imports) ahead
     # the initializer runs only after the spawned interpreter has imported what unpickling it
     # needs (torch among it): lowered from here, those seconds do not compete with the service
     for pid in list(getattr(pool, "_processes", None) or {}):
         to_background(pid, niceness)
-    return pool
+    return pool, ready
 
 
 Trainer = Callable[[RetrainJob], RetrainResult]
@@ -389,7 +390,7 @@ class Retrainer:
             return
         if self._pool is None:
             if self.mode == "process":
-                self._pool = _background_pool()
+                self._pool = _background_pool()[0]
             else:
                 self._pool = cf.ThreadPoolExecutor(1, thread_name_prefix="retrain")
         self._future = self._pool.submit(self.trainer, job)
@@ -451,6 +452,7 @@ class RetrainQueue:
         self._running: int | None = None
         self._pool: cf.Executor | None = None
         self._thread: threading.Thread | None = None
+        self._ready = threading.Event()
         self._closed = False
         self.restarts = 0
         """How many times a dead worker was replaced."""
@@ -459,15 +461,26 @@ class RetrainQueue:
     # -- the worker -----------------------------------------------------------------------
     def _new_pool(self) -> cf.Executor:
         if self.mode == "process":
-            return _background_pool()
+            pool, ready = _background_pool()
+            ready.add_done_callback(lambda _: self._ready.set())
+            return pool
+        self._ready.set()
         return cf.ThreadPoolExecutor(1, thread_name_prefix="retrain")
 
     def start(self) -> None:
         """Start the worker (and its dispatcher thread) now; idempotent."""
+        if self.mode == "inline":
+            self._ready.set()
         if self.mode == "inline" or self._thread is not None:
             return
         self._thread = threading.Thread(target=self._serve, name="retrain-queue", daemon=True)
         self._thread.start()
+
+    def wait_ready(self, timeout: float | None = None) -> bool:
+        """Block until the worker has started (spawned, its imports done), at most
+        ``timeout`` seconds; whether it has. Starts it if need be."""
+        self.start()
+        return self._ready.wait(timeout)
 
     def _serve(self) -> None:
         pool: cf.Executor | None = None

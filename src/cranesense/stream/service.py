@@ -21,6 +21,7 @@ from __future__ import annotations
 import asyncio
 import bisect
 import itertools
+import logging
 import math
 import operator
 import socket
@@ -154,6 +155,11 @@ class ServiceConfig:
     def stale_after(self) -> float:
         return self.stale_periods / self.sample_rate
 
+
+log = logging.getLogger(__name__)
+
+RETRAINER_START = 30.0
+"""Longest wait at start for the fusion's retraining worker to finish starting [s]."""
 
 LATENCY_BUCKETS: tuple[float, ...] = (0.0005, 0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.5)
 """Upper bounds of the latency histogram's buckets [s]."""
@@ -307,8 +313,16 @@ class CraneService:
         loop = asyncio.get_running_loop()
         self._started = self.clock()
         if self.fusing:
-            # the shared retraining worker spawns now, not on the verdict path at a drift
+            # the shared retraining worker spawns now, not on the verdict path at a drift,
+            # and imports before the first datagram is read: started beside a stream, its
+            # seconds of imports (on the time the verdicts leave) held verdicts up to 130 ms
             self.estimator.start()
+            wait = getattr(self.estimator, "wait_ready", None)
+            if wait is not None and not await asyncio.to_thread(wait, RETRAINER_START):
+                log.warning(
+                    "the retraining worker did not start in %.0f s; serving without waiting",
+                    RETRAINER_START,
+                )
         sock = self.port_socket
         if sock is None:
             sock = bind_udp(self.config.listen, self.config.receive_buffer)
