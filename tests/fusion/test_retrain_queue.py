@@ -166,3 +166,28 @@ def test_a_result_from_the_shared_worker_is_swapped_in(tiny_model):
     assert Better.calls >= 1  # the same network drifts again after the swap: a second one
     assert versions[0] == 1 and versions[-1] == 1 + kinds.count("swapped") >= 2
     assert bank.cranes[8].model is not tiny_model
+
+
+def test_waiting_for_the_worker_ends_when_it_has_started_or_cannot_start(tiny_model):
+    q = RetrainQueue(trainer=canned)
+    try:
+        assert q.wait_ready(60.0)  # spawned, its imports done: its first job runs at once
+        q.submit(1, job(tiny_model, 3))
+        q.wait(60.0)
+        assert [(k, r.iterations) for k, r in q.poll()] == [(1, 3)]
+    finally:
+        q.close()
+
+    class NoWorker(RetrainQueue):
+        def _new_pool(self):
+            raise OSError("no processes left")
+
+    q = NoWorker(trainer=canned)
+    try:
+        t0 = time.monotonic()
+        assert q.wait_ready(30.0) and time.monotonic() - t0 < 10.0  # not the whole timeout
+        q.submit(2, job(tiny_model))
+        q.wait(10.0)
+        assert [(k, type(r)) for k, r in q.poll()] == [(2, OSError)]
+    finally:
+        q.close()

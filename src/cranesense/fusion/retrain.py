@@ -477,8 +477,8 @@ class RetrainQueue:
         self._thread.start()
 
     def wait_ready(self, timeout: float | None = None) -> bool:
-        """Block until the worker has started (spawned, its imports done), at most
-        ``timeout`` seconds; whether it has. Starts it if need be."""
+        """Block until the worker has started (spawned, its imports done) or failed to, at
+        most ``timeout`` seconds; whether it got that far. Starts it if need be."""
         self.start()
         return self._ready.wait(timeout)
 
@@ -495,6 +495,7 @@ class RetrainQueue:
                     pool = self._pool = self._new_pool()
                 except Exception as exc:  # cannot start a worker: each request is told
                     log.warning("retraining worker did not start: %s", exc)
+                    self._ready.set()  # nobody waits for a start that failed
                     self._fail_pending(exc)
                     time.sleep(1.0)
                     continue

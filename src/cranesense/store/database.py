@@ -307,7 +307,9 @@ class SQLiteStore:
         A batch holds every crane's rows interleaved; inserted in that order, each row of the
         ``(source, time)`` indexes lands on another crane's leaf page. Grouped (a stable
         sort: a crane's rows keep their order), a crane's rows follow each other onto one
-        page, and SQLite's share of a commit falls by about a fifth.
+        page, and SQLite's share of a commit falls by about a fifth. ``executemany`` takes
+        the interpreter lock back for each row it steps: in ``serve`` the writer has a process
+        of its own (:mod:`cranesense.store.process`), so that lock is not the service's.
         """
         n = 0
         fixed = len(SAMPLE_FIELDS if table == "samples" else VERDICT_FIELDS)
