@@ -101,6 +101,24 @@ def test_rows_of_every_channel_set_round_trip_value_for_value(tmp_path):
     assert json.loads(verdicts[0]["reasons"]) == []
 
 
+def test_many_handovers_in_one_commit_land_whole_and_in_order(tmp_path):
+    # the service hands the store a few rows at a time: one commit merges their blocks
+    path = tmp_path / "h.db"
+    with SQLiteStore(path, COLS, (), commit_interval=5.0, batch_size=100_000) as store:
+        for t in range(50):
+            store.add_samples(
+                SampleRow(c, t, 10.0 + t, 10.0, {"theta": c + t / 100}) for c in (4, 2, 9)
+            )
+        store.flush()
+        assert store.committed["samples"] == 150
+    db = sqlite3.connect(path)
+    for c in (4, 2, 9):
+        rows = db.execute(
+            "SELECT sequence, theta FROM samples WHERE source = ? ORDER BY rowid", (c,)
+        ).fetchall()
+        assert rows == [(t, c + t / 100) for t in range(50)]
+
+
 def test_a_station_name_goes_into_the_rows_as_written(tmp_path):
     with SQLiteStore(tmp_path / "s.db", COLS, ("wheel_load_FL",), station="dam-3.east_1") as store:
         store.add_samples([SampleRow(1, 0, 1.0, 1.0, {"theta": 0.1})])

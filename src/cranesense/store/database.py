@@ -80,9 +80,9 @@ def _merged(blocks: Iterable[Block]) -> dict[tuple[str, ...], list[tuple]]:
     for columns, rows in blocks:
         held = out.get(columns)
         if held is None:
-            out[columns] = rows
+            out[columns] = list(rows)  # a copy: the caller's block is left as it was
         else:
-            out[columns] = held + rows
+            held.extend(rows)
     return out
 
 
