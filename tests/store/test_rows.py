@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import pickle
 
+import pytest
+
+from cranesense.store.database import EventRow
 from cranesense.store.process import decode_rows, encode_rows
 from cranesense.store.rows import (
     SAMPLE_FIELDS,
@@ -82,7 +85,10 @@ def test_the_writers_message_round_trips_every_table():
         kind, payload = pickle.loads(encode_rows(table, rows))
         assert kind == table
         assert decode_rows(kind, payload) == _by_set(rows, values)
-    from cranesense.store.database import EventRow
-
     events = [EventRow(1.0, 2, "stale", {"age": 0.5}), EventRow(2.0, None, "swap", {})]
     assert decode_rows(*pickle.loads(encode_rows("events", events))) == events
+
+
+def test_the_writers_message_names_only_its_tables():
+    with pytest.raises(ValueError, match="no table 'sample'"):
+        encode_rows("sample", _samples())

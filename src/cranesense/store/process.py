@@ -252,6 +252,8 @@ def encode_rows(table: str, rows: Iterable[tuple]) -> bytes:
     inserted as they come), events as plain tuples: pickling a named tuple calls its Python
     ``__getnewargs__`` per row, and unpickling it its ``__new__``.
     """
+    if table not in TABLES:
+        raise ValueError(f"no table {table!r} in the store")
     payload = BLOCKS[table](rows) if table in BLOCKS else list(map(tuple, rows))
     return pickle.dumps((table, payload), pickle.HIGHEST_PROTOCOL)
 
