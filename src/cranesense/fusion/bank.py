@@ -426,8 +426,8 @@ class FusionBank:
         self.retrainer.start()
 
     def wait_ready(self, timeout: float | None = None) -> bool:
-        """Block until the retraining worker has started, at most ``timeout`` seconds;
-        whether it has."""
+        """Block until the retraining worker has started or failed to, at most ``timeout``
+        seconds; whether it got that far."""
         return self.retrainer.wait_ready(timeout)
 
     def close(self) -> None:

@@ -469,9 +469,10 @@ class RetrainQueue:
 
     def start(self) -> None:
         """Start the worker (and its dispatcher thread) now; idempotent."""
-        if self.mode == "inline":
+        if self.mode == "inline":  # jobs run at submit: nothing to start
             self._ready.set()
-        if self.mode == "inline" or self._thread is not None:
+            return
+        if self._thread is not None:
             return
         self._thread = threading.Thread(target=self._serve, name="retrain-queue", daemon=True)
         self._thread.start()

@@ -14,6 +14,7 @@ store has reported as committed.
 
 from __future__ import annotations
 
+import itertools
 import json
 import operator
 import queue
@@ -72,17 +73,15 @@ class StoreError(RuntimeError):
 
 _BY_SOURCE = operator.itemgetter(0)
 _BY_SOURCE_AND_TIME = operator.itemgetter(0, 1)
+_FIELDS = {"samples": SAMPLE_FIELDS, "verdicts": VERDICT_FIELDS}
+"""The fixed fields that open a block's row, per table."""
 
 
-def _merged(blocks: Iterable[Block]) -> dict[tuple[str, ...], list[tuple]]:
-    """The rows of ``blocks`` by their columns, each column set's rows in their order."""
-    out: dict[tuple[str, ...], list[tuple]] = {}
+def _merged(blocks: Iterable[Block]) -> dict[tuple[str, ...], list[list[tuple]]]:
+    """The row lists of ``blocks`` by their columns, in their order (not copied)."""
+    out: dict[tuple[str, ...], list[list[tuple]]] = {}
     for columns, rows in blocks:
-        held = out.get(columns)
-        if held is None:
-            out[columns] = list(rows)  # a copy: the caller's block is left as it was
-        else:
-            held.extend(rows)
+        out.setdefault(columns, []).append(rows)
     return out
 
 
@@ -312,12 +311,13 @@ class SQLiteStore:
         of its own (:mod:`cranesense.store.process`), so that lock is not the service's.
         """
         n = 0
-        fixed = len(SAMPLE_FIELDS if table == "samples" else VERDICT_FIELDS)
-        for columns, rows in _merged(blocks).items():
+        fixed = len(_FIELDS[table])
+        for columns, parts in _merged(blocks).items():
             sql, keep = self._statement(table, columns)
+            rows: Iterable[tuple] = itertools.chain.from_iterable(parts)
             if keep is not None:  # values of columns the table lacks are not stored
                 rows = [(*r[:fixed], *(r[fixed + i] for i in keep)) for r in rows]
-            rows = sorted(rows, key=order)
+            rows = sorted(rows, key=order)  # one new list: the callers' blocks stay as they were
             self._db.executemany(sql, rows)
             n += len(rows)
             if latest is not None:
@@ -337,7 +337,7 @@ class SQLiteStore:
         known = set(self.sample_columns if table == "samples" else self.verdict_columns)
         keep = [i for i, c in enumerate(columns) if c in known]
         stored = [columns[i] for i in keep]
-        fields = SAMPLE_FIELDS if table == "samples" else VERDICT_FIELDS
+        fields = _FIELDS[table]
         names = ", ".join([*fields, *(f'"{c}"' for c in stored)])
         # the station is a literal: check_station allows no quote, and a bound parameter
         # would need a Python tuple per row; the value columns are checked names

@@ -46,6 +46,7 @@ from cranesense.store.database import (
     default_station,
     latest_per_source,
 )
+from cranesense.store.rows import ROWS_OF_BLOCKS, Block
 from cranesense.store.schema import (
     PARTITION_SPAN,
     PARTITIONED,
@@ -339,6 +340,14 @@ class PostgresStore:
 
     def add_verdicts(self, rows: Iterable[VerdictRow]) -> None:
         self._put(("verdicts", list(rows)))
+
+    def add_blocks(self, table: str, blocks: Iterable[Block]) -> None:
+        """Queue rows of ``samples`` or ``verdicts`` laid out in
+        :class:`~cranesense.store.rows.Block`\\ s (as the writer process takes them); they
+        are copied as rows."""
+        if table not in ROWS_OF_BLOCKS:
+            raise ValueError(f"no blocks for table {table!r}")
+        self._put((table, ROWS_OF_BLOCKS[table](blocks)))
 
     def add_event(self, row: EventRow) -> None:
         self._put(("events", [row]))

@@ -21,7 +21,6 @@ first use: SQLite in WAL mode and PostgreSQL both let a reader work beside the w
 from __future__ import annotations
 
 import contextlib
-import functools
 import os
 import pickle
 import signal
@@ -331,17 +330,6 @@ def _child(fd: int) -> None:
 
     reporter = threading.Thread(target=report, name="store-report", daemon=True)
     reporter.start()
-    add_blocks = getattr(store, "add_blocks", None)  # SQLite's; PostgreSQL takes rows
-    adders = {
-        table: (
-            functools.partial(add_blocks, table)
-            if add_blocks is not None
-            else lambda blocks, table=table: getattr(store, f"add_{table}")(
-                decode_rows(table, blocks)
-            )
-        )
-        for table in BLOCKS
-    }
     parent = os.getppid()
     try:
         while True:
@@ -361,7 +349,7 @@ def _child(fd: int) -> None:
                     for row in decode_rows(kind, rows):
                         store.add_event(row)
                 else:
-                    adders[kind](rows)
+                    store.add_blocks(kind, rows)
             except StoreError as exc:
                 send(("error", str(exc)))
                 break

@@ -317,8 +317,7 @@ class CraneService:
             # and imports before the first datagram is read: started beside a stream, its
             # seconds of imports (on the time the verdicts leave) held verdicts up to 130 ms
             self.estimator.start()
-            wait = getattr(self.estimator, "wait_ready", None)
-            if wait is not None and not await asyncio.to_thread(wait, RETRAINER_START):
+            if not await asyncio.to_thread(self.estimator.wait_ready, RETRAINER_START):
                 log.warning(
                     "the retraining worker did not start in %.0f s; serving without waiting",
                     RETRAINER_START,
